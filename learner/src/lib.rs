@@ -1,0 +1,24 @@
+//! PPO, behaviour cloning, pre-training, checkpoints, serial training.
+//!
+//! Reading order: [`config`] (Table A) -> [`rollout`] (what a batch holds) -> [`gae`] ->
+//! [`ppo`] (the loss) -> [`learner`] (the update loop, BC steps) -> [`checkpoint`] ->
+//! [`serial`] (vector env + learner in one process).
+
+pub mod adam;
+pub mod bc;
+pub mod checkpoint;
+pub mod config;
+pub mod error;
+pub mod gae;
+pub mod grad;
+pub mod learner;
+pub mod metrics;
+pub mod ppo;
+pub mod rollout;
+pub mod serial;
+
+pub use bc::{DemoBatch, DemoSource, DemoTable};
+pub use config::{BcConfig, PpoConfig};
+pub use error::LearnerError;
+pub use learner::{Counters, Learner, LearnerConfig, PpoStats, seeded_rng};
+pub use rollout::{Rollout, collect_rollout};

@@ -1,0 +1,165 @@
+//! On-policy rollout batches: the layout PPO consumes, and collecting one from a [`VecEnv`].
+
+use headstart_envs::{EpisodeRecord, VecEnv};
+use headstart_policy::{Network, sample_actions};
+use rand_pcg::Pcg64;
+
+use crate::error::LearnerError;
+
+/// `num_steps` steps of `num_envs` envs, step-major (index `t * num_envs + e`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rollout {
+    pub num_steps: usize,
+    pub num_envs: usize,
+    /// Bytes per observation.
+    pub obs_len: usize,
+    /// Observations the actions were taken at, `[T * N * obs_len]`.
+    pub obs: Vec<u8>,
+    pub actions: Vec<u8>,
+    /// log pi_old(a|s) of the behaviour policy.
+    pub log_probs: Vec<f32>,
+    /// V_old(s) of the behaviour policy.
+    pub values: Vec<f32>,
+    pub rewards: Vec<f32>,
+    pub terminated: Vec<bool>,
+    pub truncated: Vec<bool>,
+    /// V(final observation) at truncated steps (0 elsewhere, and when not bootstrapping).
+    pub truncation_values: Vec<f32>,
+    /// V(s_T) after the last step, per env.
+    pub last_values: Vec<f32>,
+}
+
+impl Rollout {
+    pub fn len(&self) -> usize {
+        self.num_steps * self.num_envs
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Every column has the length the header says, actions are in range.
+    pub fn validate(&self, num_actions: usize) -> Result<(), LearnerError> {
+        let n = self.len();
+        if n == 0 {
+            return Err(LearnerError::Rollout("empty batch".into()));
+        }
+        let cols: [(&str, usize); 8] = [
+            ("actions", self.actions.len()),
+            ("log_probs", self.log_probs.len()),
+            ("values", self.values.len()),
+            ("rewards", self.rewards.len()),
+            ("terminated", self.terminated.len()),
+            ("truncated", self.truncated.len()),
+            ("truncation_values", self.truncation_values.len()),
+            ("obs rows", self.obs.len() / self.obs_len.max(1)),
+        ];
+        for (name, len) in cols {
+            if len != n {
+                return Err(LearnerError::Rollout(format!(
+                    "`{name}` has {len} entries, expected {n}"
+                )));
+            }
+        }
+        if self.obs.len() != n * self.obs_len {
+            return Err(LearnerError::Rollout(format!(
+                "`obs` has {} bytes, expected {}",
+                self.obs.len(),
+                n * self.obs_len
+            )));
+        }
+        if self.last_values.len() != self.num_envs {
+            return Err(LearnerError::Rollout(format!(
+                "`last_values` has {} entries, expected {}",
+                self.last_values.len(),
+                self.num_envs
+            )));
+        }
+        if let Some(i) = self.actions.iter().position(|&a| a as usize >= num_actions) {
+            return Err(LearnerError::Rollout(format!(
+                "action {} at row {i} is out of range 0..{num_actions}",
+                self.actions[i]
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Steps `env` for `num_steps` with actions sampled from `net` (seeded `rng`), recording a
+/// [`Rollout`]; finished episodes are appended to `episodes`. The env must have been reset.
+pub fn collect_rollout(
+    env: &mut dyn VecEnv,
+    net: &Network,
+    num_steps: usize,
+    bootstrap_on_timeout: bool,
+    rng: &mut Pcg64,
+    episodes: &mut Vec<EpisodeRecord>,
+) -> Result<Rollout, LearnerError> {
+    let n = env.num_envs();
+    let obs_len: usize = env.obs_shape().iter().product();
+    if obs_len != net.spec().obs_len() || env.num_actions() != net.spec().num_actions() {
+        return Err(LearnerError::Rollout(format!(
+            "env observations ({obs_len} bytes, {} actions) do not fit the model ({} bytes, {} actions)",
+            env.num_actions(),
+            net.spec().obs_len(),
+            net.spec().num_actions()
+        )));
+    }
+    let num_actions = env.num_actions();
+    let total = num_steps * n;
+    let mut r = Rollout {
+        num_steps,
+        num_envs: n,
+        obs_len,
+        obs: Vec::with_capacity(total * obs_len),
+        actions: Vec::with_capacity(total),
+        log_probs: Vec::with_capacity(total),
+        values: Vec::with_capacity(total),
+        rewards: Vec::with_capacity(total),
+        terminated: Vec::with_capacity(total),
+        truncated: Vec::with_capacity(total),
+        truncation_values: Vec::with_capacity(total),
+        last_values: Vec::new(),
+    };
+    for _ in 0..num_steps {
+        let obs = env.observations();
+        r.obs.extend_from_slice(obs);
+        let out = net.forward(&net.obs_tensor(obs)?)?;
+        let logits: Vec<f32> = out.logits.flatten_all()?.to_vec1()?;
+        let values: Vec<f32> = out.values.to_vec1()?;
+        // Actions drawn on the host from the seeded RNG (never candle's unseedable one).
+        let sample = sample_actions(&logits, num_actions, rng)?;
+        env.step(&sample.actions)?;
+        r.actions.extend_from_slice(&sample.actions);
+        r.log_probs.extend_from_slice(&sample.log_probs);
+        r.values.extend_from_slice(&values);
+        r.rewards.extend_from_slice(env.rewards());
+        r.terminated.extend_from_slice(env.terminated());
+        r.truncated.extend_from_slice(env.truncated());
+        // Time-out bootstrap needs V of the observation the episode was cut at (the env has
+        // already auto-reset the slot, so it comes from `final_observation`).
+        let mut trunc_values = vec![0f32; n];
+        if bootstrap_on_timeout {
+            let cut: Vec<usize> = (0..n)
+                .filter(|&e| env.truncated()[e] && !env.terminated()[e])
+                .collect();
+            if !cut.is_empty() {
+                let mut finals = Vec::with_capacity(cut.len() * obs_len);
+                for &e in &cut {
+                    finals.extend_from_slice(env.final_observation(e));
+                }
+                let v: Vec<f32> = net.forward(&net.obs_tensor(&finals)?)?.values.to_vec1()?;
+                for (k, &e) in cut.iter().enumerate() {
+                    trunc_values[e] = v[k];
+                }
+            }
+        }
+        r.truncation_values.extend_from_slice(&trunc_values);
+        episodes.extend_from_slice(env.finished_episodes());
+    }
+    r.last_values = net
+        .forward(&net.obs_tensor(env.observations())?)?
+        .values
+        .to_vec1()?;
+    Ok(r)
+}

@@ -1,0 +1,40 @@
+//! candle networks shared by actor and learner, action sampling, weights (de)serialisation.
+//!
+//! - [`ModelSpec`] names an architecture (MiniGrid separate MLPs, Procgen IMPALA ResNet) and
+//!   lists its parameters with their initialisers ([`spec`]).
+//! - [`Params`] holds the trainable variables, sorted by name, initialised from a seeded RNG
+//!   ([`init`]); [`Network`] runs the forward pass from any name -> tensor map ([`network`]).
+//! - [`weights`] turns parameters into safetensors bytes carrying a format version, the policy
+//!   version and the model spec, so an actor can rebuild the network from bytes alone.
+//! - [`sampling`] draws actions from the categorical policy with a seeded host RNG.
+
+pub mod error;
+pub mod impala;
+pub mod init;
+pub mod mlp;
+pub mod network;
+pub mod params;
+pub mod sampling;
+pub mod spec;
+pub mod tanh;
+pub mod weights;
+
+pub use error::PolicyError;
+pub use network::{Network, NetworkOutput};
+pub use params::Params;
+pub use sampling::{ActionSample, sample_actions};
+pub use spec::{Init, ModelSpec, ParamGroup, ParamSpec};
+pub use weights::{LoadedWeights, WEIGHTS_FORMAT_VERSION, decode_weights, encode_weights};
+
+/// The device tensors live on: CPU by default; the first CUDA GPU when built with the `cuda`
+/// feature and one is present.
+pub fn default_device() -> Result<candle_core::Device, PolicyError> {
+    #[cfg(feature = "cuda")]
+    {
+        Ok(candle_core::Device::cuda_if_available(0)?)
+    }
+    #[cfg(not(feature = "cuda"))]
+    {
+        Ok(candle_core::Device::Cpu)
+    }
+}

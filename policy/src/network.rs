@@ -1,0 +1,120 @@
+//! A network built from a name -> tensor map: from [`crate::Params`] for training (gradients
+//! flow into the vars) or from decoded weights bytes for inference (plain tensors, no graph).
+
+use std::collections::HashMap;
+
+use candle_core::{D, DType, Device, Tensor};
+
+use crate::error::PolicyError;
+use crate::impala::Impala;
+use crate::mlp::Mlp;
+use crate::params::check_tensors;
+use crate::spec::ModelSpec;
+
+/// Output of one forward pass.
+pub struct NetworkOutput {
+    /// `[B, num_actions]` unnormalised action scores.
+    pub logits: Tensor,
+    /// `[B]` state values.
+    pub values: Tensor,
+}
+
+#[derive(Clone)]
+enum Body {
+    Minigrid { actor: Mlp, critic: Mlp },
+    Impala(Impala),
+}
+
+/// Actor + critic of one [`ModelSpec`].
+#[derive(Clone)]
+pub struct Network {
+    spec: ModelSpec,
+    body: Body,
+    device: Device,
+}
+
+impl Network {
+    /// Builds the network from `tensors` (checked against `spec`).
+    pub fn new(
+        spec: &ModelSpec,
+        tensors: &HashMap<String, Tensor>,
+        device: &Device,
+    ) -> Result<Self, PolicyError> {
+        check_tensors(spec, tensors)?;
+        let body = match spec {
+            ModelSpec::MinigridMlp { .. } => Body::Minigrid {
+                actor: Mlp::new("actor", tensors)?,
+                critic: Mlp::new("critic", tensors)?,
+            },
+            ModelSpec::Impala { depths, .. } => Body::Impala(Impala::new(depths.len(), tensors)?),
+        };
+        Ok(Self {
+            spec: spec.clone(),
+            body,
+            device: device.clone(),
+        })
+    }
+
+    pub fn spec(&self) -> &ModelSpec {
+        &self.spec
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// A `[B, ...]` f32 tensor from a slot-major u8 observation batch, the raw codes as f32
+    /// (MiniGrid: no scaling, no one-hot, as the paper; Procgen scales inside the model).
+    pub fn obs_tensor(&self, obs: &[u8]) -> Result<Tensor, PolicyError> {
+        let obs_len = self.spec.obs_len();
+        if obs.is_empty() || !obs.len().is_multiple_of(obs_len) {
+            return Err(PolicyError::ObsShape {
+                len: obs.len(),
+                obs_len,
+            });
+        }
+        let batch = obs.len() / obs_len;
+        let values: Vec<f32> = obs.iter().map(|&b| f32::from(b)).collect();
+        let t = match &self.spec {
+            ModelSpec::MinigridMlp { .. } => {
+                Tensor::from_vec(values, (batch, obs_len), &self.device)?
+            }
+            ModelSpec::Impala {
+                height,
+                width,
+                channels,
+                ..
+            } => Tensor::from_vec(values, (batch, *height, *width, *channels), &self.device)?,
+        };
+        Ok(t)
+    }
+
+    /// Logits and values for an f32 observation tensor made by [`Network::obs_tensor`]
+    /// (or an `index_select` of one).
+    pub fn forward(&self, obs: &Tensor) -> Result<NetworkOutput, PolicyError> {
+        let obs = if obs.dtype() == DType::F32 {
+            obs.clone()
+        } else {
+            obs.to_dtype(DType::F32)?
+        };
+        match &self.body {
+            Body::Minigrid { actor, critic } => {
+                let logits = actor.forward(&obs)?;
+                let values = critic.forward(&obs)?.squeeze(D::Minus1)?;
+                Ok(NetworkOutput { logits, values })
+            }
+            Body::Impala(net) => {
+                let (logits, values) = net.forward(&obs)?;
+                Ok(NetworkOutput { logits, values })
+            }
+        }
+    }
+
+    /// Only the policy logits (MiniGrid skips the critic; used by behaviour cloning).
+    pub fn logits(&self, obs: &Tensor) -> Result<Tensor, PolicyError> {
+        match &self.body {
+            Body::Minigrid { actor, .. } => actor.forward(obs),
+            Body::Impala(net) => Ok(net.forward(obs)?.0),
+        }
+    }
+}

@@ -1,0 +1,90 @@
+//! Sampling actions from the categorical policy on the host with a seeded RNG (candle's
+//! `gumbel_softmax` uses its unseedable RNG).
+
+use rand::Rng;
+use rand_pcg::Pcg64;
+
+use crate::error::PolicyError;
+
+/// Actions drawn for a batch and their log-probabilities under the policy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActionSample {
+    pub actions: Vec<u8>,
+    pub log_probs: Vec<f32>,
+}
+
+/// Draws one action per row of `logits` (`[B, num_actions]`, row-major) by inverse CDF on
+/// the softmax, one uniform draw per row. The log-probability is the log-softmax of the
+/// chosen action, computed in f64 with the max subtracted.
+pub fn sample_actions(
+    logits: &[f32],
+    num_actions: usize,
+    rng: &mut Pcg64,
+) -> Result<ActionSample, PolicyError> {
+    if num_actions == 0 || num_actions > 256 || !logits.len().is_multiple_of(num_actions) {
+        return Err(PolicyError::LogitsShape {
+            len: logits.len(),
+            num_actions,
+        });
+    }
+    let rows = logits.len() / num_actions;
+    let mut actions = Vec::with_capacity(rows);
+    let mut log_probs = Vec::with_capacity(rows);
+    let mut probs = vec![0f64; num_actions];
+    for row in logits.chunks_exact(num_actions) {
+        let max = row.iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x)) as f64;
+        let mut total = 0.0;
+        for (p, &x) in probs.iter_mut().zip(row) {
+            *p = (x as f64 - max).exp();
+            total += *p;
+        }
+        let u: f64 = rng.random::<f64>() * total;
+        let mut acc = 0.0;
+        let mut chosen = num_actions - 1;
+        for (a, &p) in probs.iter().enumerate() {
+            acc += p;
+            if u < acc {
+                chosen = a;
+                break;
+            }
+        }
+        actions.push(chosen as u8);
+        log_probs.push(((row[chosen] as f64 - max) - total.ln()) as f32);
+    }
+    Ok(ActionSample { actions, log_probs })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn frequencies_follow_the_softmax_and_log_probs_are_exact() {
+        let logits = [0.0f32, (2f32).ln(), (3f32).ln()]; // probs 1/6, 2/6, 3/6
+        let mut rng = Pcg64::seed_from_u64(7);
+        let rows = 60_000;
+        let batch: Vec<f32> = logits.iter().copied().cycle().take(rows * 3).collect();
+        let s = sample_actions(&batch, 3, &mut rng).unwrap();
+        let mut counts = [0usize; 3];
+        for (&a, &lp) in s.actions.iter().zip(&s.log_probs) {
+            counts[a as usize] += 1;
+            let want = ((a as f64 + 1.0) / 6.0).ln();
+            assert!((lp as f64 - want).abs() < 1e-6);
+        }
+        for (a, &c) in counts.iter().enumerate() {
+            let p = c as f64 / rows as f64;
+            let want = (a as f64 + 1.0) / 6.0;
+            assert!((p - want).abs() < 0.01, "action {a}: {p} vs {want}");
+        }
+    }
+
+    #[test]
+    fn bad_shape_is_an_error() {
+        let mut rng = Pcg64::seed_from_u64(0);
+        assert!(matches!(
+            sample_actions(&[0.0; 5], 7, &mut rng),
+            Err(PolicyError::LogitsShape { .. })
+        ));
+    }
+}

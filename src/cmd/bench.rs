@@ -1,0 +1,24 @@
+//! `headstart bench ...`: benchmarks that print one JSON line each.
+
+use clap::Subcommand;
+
+use super::bench_transport;
+
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// Throughput of the bulk transports (shm and gRPC) between two processes.
+    Transport(bench_transport::TransportBenchArgs),
+    /// PPO update, BC step and IMPALA forward/backward timings of the learner (candle, CPU).
+    Learner(super::bench_learner::LearnerBenchArgs),
+    /// One end of a transport benchmark or test (spawned by `bench transport` and the tests).
+    #[command(hide = true, subcommand)]
+    TransportPeer(bench_transport::PeerCommand),
+}
+
+pub fn run(command: BenchCommand) -> anyhow::Result<()> {
+    match command {
+        BenchCommand::Transport(args) => bench_transport::bench(args),
+        BenchCommand::TransportPeer(peer) => bench_transport::peer(peer),
+        BenchCommand::Learner(args) => super::bench_learner::bench(args),
+    }
+}

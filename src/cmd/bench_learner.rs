@@ -1,0 +1,161 @@
+//! `headstart bench learner`: times one MiniGrid PPO update (2048 steps, 4 epochs x 4
+//! minibatches), one BC step (256 rows) and the IMPALA forward+backward at batch 256, on
+//! synthetic inputs from a seeded RNG (the timings do not depend on the values). Prints one
+//! JSON object; `benches/learner_torch.py` does the same computation in PyTorch.
+
+use std::time::Instant;
+
+use anyhow::Context;
+use candle_core::Device;
+use clap::Args;
+use headstart_learner::{
+    BcConfig, DemoTable, Learner, LearnerConfig, PpoConfig, Rollout, seeded_rng,
+};
+use headstart_policy::{ModelSpec, Network, Params};
+use rand::Rng;
+use rand_pcg::Pcg64;
+
+use super::bad_input;
+
+#[derive(Args, Debug)]
+pub struct LearnerBenchArgs {
+    /// Print JSON (the only output format; accepted for symmetry with the other benches).
+    #[arg(long)]
+    pub json: bool,
+    /// Timed PPO updates (after 2 warm-up updates).
+    #[arg(long, default_value_t = 15)]
+    pub ppo_iters: usize,
+    /// Timed BC steps (after 20 warm-up steps).
+    #[arg(long, default_value_t = 200)]
+    pub bc_iters: usize,
+    /// Timed IMPALA forward+backward passes (after 1 warm-up); 0 skips it.
+    #[arg(long, default_value_t = 3)]
+    pub impala_iters: usize,
+    /// IMPALA batch size.
+    #[arg(long, default_value_t = 256)]
+    pub impala_batch: usize,
+}
+
+/// Milliseconds per iteration: median, min, max.
+fn summary(mut ms: Vec<f64>) -> serde_json::Value {
+    ms.sort_by(f64::total_cmp);
+    let median = if ms.is_empty() {
+        f64::NAN
+    } else {
+        ms[ms.len() / 2]
+    };
+    serde_json::json!({
+        "median_ms": median,
+        "min_ms": ms.first().copied(),
+        "max_ms": ms.last().copied(),
+        "iters": ms.len(),
+    })
+}
+
+fn time<F: FnMut() -> anyhow::Result<()>>(
+    warmup: usize,
+    iters: usize,
+    mut f: F,
+) -> anyhow::Result<Vec<f64>> {
+    for _ in 0..warmup {
+        f()?;
+    }
+    let mut out = Vec::with_capacity(iters);
+    for _ in 0..iters {
+        let t = Instant::now();
+        f()?;
+        out.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok(out)
+}
+
+/// A 2048-step single-env MiniGrid-shaped rollout: obs codes 0..=10, uniform actions.
+fn synthetic_rollout(rng: &mut Pcg64, steps: usize) -> Rollout {
+    let obs: Vec<u8> = (0..steps * 147)
+        .map(|_| rng.random_range(0..11u8))
+        .collect();
+    let actions: Vec<u8> = (0..steps).map(|_| rng.random_range(0..7u8)).collect();
+    let rewards: Vec<f32> = (0..steps)
+        .map(|i| if i % 97 == 96 { 0.8 } else { 0.0 })
+        .collect();
+    let terminated: Vec<bool> = (0..steps).map(|i| i % 97 == 96).collect();
+    Rollout {
+        num_steps: steps,
+        num_envs: 1,
+        obs_len: 147,
+        obs,
+        actions,
+        log_probs: vec![-(7f32).ln(); steps],
+        values: (0..steps).map(|_| rng.random_range(-0.1f32..0.1)).collect(),
+        rewards,
+        terminated,
+        truncated: vec![false; steps],
+        truncation_values: vec![0.0; steps],
+        last_values: vec![0.0],
+    }
+}
+
+pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
+    if args.impala_iters > 0 && args.impala_batch == 0 {
+        return Err(bad_input("--impala-batch must be at least 1"));
+    }
+    let device = Device::Cpu;
+    let mut rng = seeded_rng(0, 77);
+    let config = LearnerConfig {
+        spec: ModelSpec::minigrid(),
+        ppo: PpoConfig::minigrid(),
+        bc: BcConfig::default(),
+        seed: 0,
+    };
+    let mut learner = Learner::new(config, &device)?;
+
+    let rollout = synthetic_rollout(&mut rng, 2048);
+    let ppo = time(2, args.ppo_iters, || {
+        learner.ppo_update(&rollout)?;
+        Ok(())
+    })?;
+
+    let rows = 10_000;
+    let obs: Vec<u8> = (0..rows * 147).map(|_| rng.random_range(0..11u8)).collect();
+    let actions: Vec<u8> = (0..rows).map(|_| rng.random_range(0..7u8)).collect();
+    let mut demos = DemoTable::new(147, obs, actions)?;
+    let bc = time(20, args.bc_iters, || {
+        learner.bc_step(&mut demos)?;
+        Ok(())
+    })?;
+
+    let impala = if args.impala_iters > 0 {
+        let spec = ModelSpec::procgen();
+        let params = Params::init(&spec, &mut seeded_rng(0, 1), &device)?;
+        let net = Network::new(&spec, &params.tensor_map(), &device)?;
+        let obs: Vec<u8> = (0..args.impala_batch * spec.obs_len())
+            .map(|_| rng.random_range(0..=255u8))
+            .collect();
+        let x = net.obs_tensor(&obs)?;
+        let times = time(1, args.impala_iters, || {
+            let out = net.forward(&x)?;
+            let loss = (out.logits.sum_all()? + out.values.sum_all()?)?;
+            let grads = loss.backward()?;
+            grads
+                .get(params.entries()[0].1.as_tensor())
+                .context("no gradient")?;
+            Ok(())
+        })?;
+        summary(times)
+    } else {
+        serde_json::Value::Null
+    };
+
+    let out = serde_json::json!({
+        "bench": "learner",
+        "framework": "candle",
+        "device": "cpu",
+        "rayon_threads": std::env::var("RAYON_NUM_THREADS").ok(),
+        "ppo_update_2048x4x4": summary(ppo),
+        "bc_step_256": summary(bc),
+        "impala_fwd_bwd": impala,
+        "impala_batch": args.impala_batch,
+    });
+    println!("{out}");
+    Ok(())
+}

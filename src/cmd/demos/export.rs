@@ -1,0 +1,37 @@
+//! `demos export`: a MiniGrid dataset in the paper's ranking-buffer `.npy` layout
+//! (spec/method.md 4), actions renumbered to the paper's order, for the paper's own code.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use headstart_envs::minigrid::ActionOrder;
+use headstart_proto::dataset::paper_buffer::export_paper_buffer;
+use serde_json::json;
+
+use super::levels::replay_settings;
+use super::{dataset_error, open_dataset};
+
+#[derive(Args)]
+pub struct ExportArgs {
+    /// Dataset to export.
+    pub file: PathBuf,
+    /// Output `.npy` (float64 rows of 307 columns).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
+    let mut reader = open_dataset(&args.file)?;
+    let (_, _, order) = replay_settings(&args.file.display().to_string(), reader.metadata())?;
+    let mut to_paper = [0u8; 7];
+    for (index, slot) in to_paper.iter_mut().enumerate() {
+        let action = order.decode(index as u8).expect("index below 7");
+        *slot = ActionOrder::Paper.encode(action);
+    }
+    let rows = export_paper_buffer(&mut reader, &to_paper, &args.out).map_err(dataset_error)?;
+    println!(
+        "{}",
+        json!({ "file": args.file.display().to_string(), "out": args.out.display().to_string(), "rows": rows })
+    );
+    Ok(())
+}

@@ -1,0 +1,71 @@
+//! `demos stats`: the paper's buffer table for one dataset.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use headstart_proto::dataset::compute_stats;
+use serde_json::json;
+
+use super::open_dataset;
+
+#[derive(Args)]
+pub struct StatsArgs {
+    /// Dataset to summarise.
+    pub file: PathBuf,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
+    let reader = open_dataset(&args.file)?;
+    let stats = compute_stats(
+        reader.episode_lengths(),
+        reader.level_seeds(),
+        reader.returns(),
+    );
+    let metadata = reader.metadata();
+    if args.json {
+        let mut value = serde_json::to_value(&stats)?;
+        value["file"] = json!(args.file.display().to_string());
+        value["env_id"] = json!(metadata.env_id);
+        value["source"] = json!(metadata.source.as_str());
+        println!("{value}");
+        return Ok(());
+    }
+    println!(
+        "{} ({}, source {}: {})",
+        args.file.display(),
+        metadata.env_id,
+        metadata.source,
+        metadata.source_detail
+    );
+    println!("  #levels               {}", stats.levels);
+    println!(
+        "  trajectories / level  {:.2}",
+        stats.trajectories_per_level
+    );
+    println!("  mean (s,a) / traj     {:.2}", stats.mean_length);
+    println!("  mean return           {:.3}", stats.mean_return);
+    println!("  success rate          {:.3}", stats.success_rate);
+    println!(
+        "  episodes / steps      {} / {}",
+        stats.episodes, stats.steps
+    );
+    println!("  length histogram:");
+    let widest = stats
+        .length_histogram
+        .iter()
+        .map(|bin| bin.episodes)
+        .max()
+        .unwrap_or(1)
+        .max(1);
+    for bin in &stats.length_histogram {
+        let bar = "#".repeat(((bin.episodes * 40).div_ceil(widest)) as usize);
+        println!(
+            "    {:>5}-{:<5} {:>7} {bar}",
+            bin.min_length, bin.max_length, bin.episodes
+        );
+    }
+    Ok(())
+}

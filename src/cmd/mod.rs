@@ -1,0 +1,21 @@
+//! One module per subcommand.
+
+pub mod bench;
+pub mod bench_learner;
+pub mod bench_transport;
+pub mod demos;
+pub mod env;
+pub mod env_procgen;
+pub mod train;
+
+/// Marks an error as the user's input being wrong (exit code 2), as opposed to a failure
+/// while doing the work (exit code 1). Wrap it with `anyhow::Error::new(BadInput(..))` or
+/// use [`bad_input`].
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct BadInput(pub String);
+
+/// Shorthand for an `anyhow::Error` that exits with code 2.
+pub fn bad_input(message: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(BadInput(message.into()))
+}

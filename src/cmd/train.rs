@@ -1,0 +1,301 @@
+//! `headstart train --serial`: a vector env and the learner in one process (no network), for
+//! debugging and tests. Writes `<run-dir>/metrics.jsonl` (one JSON object per PPO update) and
+//! `<run-dir>/checkpoint.safetensors` (every `--checkpoint-every` updates and at the end);
+//! `--resume` continues a run from its checkpoint, bit-identically.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::Args;
+use headstart_envs::minigrid::{
+    ActionOrder, MiniGridVecEnv, RngKind, SeedRange, Task, VecEnvConfig,
+};
+use headstart_learner::bc::DemoSource;
+use headstart_learner::checkpoint::write_atomic;
+use headstart_learner::metrics::MetricsRow;
+use headstart_learner::serial::{SerialConfig, SerialRun};
+use headstart_learner::{BcConfig, DemoTable, LearnerConfig, LearnerError, PpoConfig};
+use headstart_policy::ModelSpec;
+use headstart_proto::dataset::DatasetReader;
+
+use super::bad_input;
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Run the env and the learner in this process (the only mode this command has so far).
+    #[arg(long)]
+    pub serial: bool,
+    /// MiniGrid task id (`MiniGrid-DoorKey-5x5-v0`, `DoorKey-5x5`, or an alias like `O1Dlhb`).
+    #[arg(long)]
+    pub task: String,
+    /// Demonstration dataset (safetensors, `headstart demos ...`) for BC.
+    #[arg(long)]
+    pub demos: Option<PathBuf>,
+    /// BC steps before online RL (paper 3,000 or 10,000); needs --demos.
+    #[arg(long, default_value_t = 0)]
+    pub pretrain_steps: usize,
+    /// BC steps after every PPO update (paper 5); used when --demos is given.
+    #[arg(long, default_value_t = 5)]
+    pub bc_batches: usize,
+    /// Rows per BC step.
+    #[arg(long, default_value_t = 256)]
+    pub bc_batch_size: usize,
+    /// Adam learning rate (PPO and BC).
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    /// Envs stepped in lock-step.
+    #[arg(long, default_value_t = 16)]
+    pub envs: usize,
+    /// Frames per PPO update over all envs (a multiple of --envs).
+    #[arg(long, default_value_t = 2048)]
+    pub steps_per_update: usize,
+    /// Seeds parameter init, action sampling, minibatch shuffles, BC sampling and levels.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Stop after this many frames.
+    #[arg(long, default_value_t = 10_000_000)]
+    pub max_steps: u64,
+    /// Output folder (default `runs/serial-<task>-s<seed>`).
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Training levels: seeds 0..N (paper 10,000).
+    #[arg(long, default_value_t = 10_000)]
+    pub num_train_levels: u64,
+    /// Level RNG backend: numpy (minigrid 3.x) or gym021 (the paper's levels).
+    #[arg(long, default_value = "numpy")]
+    pub rng: String,
+    /// Action order: upstream (Farama) or paper.
+    #[arg(long, default_value = "upstream")]
+    pub action_order: String,
+    /// Bootstrap from V(final obs) on time-outs (the paper treats them as terminal).
+    #[arg(long)]
+    pub bootstrap_on_timeout: bool,
+    /// Write a checkpoint every N updates (0: only at the end).
+    #[arg(long, default_value_t = 50)]
+    pub checkpoint_every: u64,
+    /// Continue the run in --run-dir from its checkpoint (same arguments as the original).
+    #[arg(long)]
+    pub resume: bool,
+}
+
+pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    if !args.serial {
+        return Err(bad_input(
+            "only serial training exists so far: pass --serial",
+        ));
+    }
+    let task = Task::from_id(&args.task).map_err(|e| bad_input(format!("--task: {e}")))?;
+    let rng_kind: RngKind = args
+        .rng
+        .parse()
+        .map_err(|e| bad_input(format!("--rng: {e}")))?;
+    let action_order: ActionOrder = args
+        .action_order
+        .parse()
+        .map_err(|e| bad_input(format!("--action-order: {e}")))?;
+    if args.envs == 0 {
+        return Err(bad_input("--envs must be at least 1"));
+    }
+    if args.steps_per_update == 0 || !args.steps_per_update.is_multiple_of(args.envs) {
+        return Err(bad_input(format!(
+            "--steps-per-update {} must be a positive multiple of --envs {}",
+            args.steps_per_update, args.envs
+        )));
+    }
+    if args.pretrain_steps > 0 && args.demos.is_none() {
+        return Err(bad_input("--pretrain-steps needs --demos"));
+    }
+    let levels = SeedRange::new(0, args.num_train_levels)
+        .map_err(|e| bad_input(format!("--num-train-levels: {e}")))?;
+    let ppo = PpoConfig {
+        lr: args.lr,
+        bootstrap_on_timeout: args.bootstrap_on_timeout,
+        ..PpoConfig::minigrid()
+    };
+    let bc = BcConfig {
+        batch_size: args.bc_batch_size,
+        pretrain_steps: args.pretrain_steps,
+        bc_batches: args.bc_batches,
+    };
+    let config = SerialConfig {
+        learner: LearnerConfig {
+            spec: ModelSpec::minigrid(),
+            ppo,
+            bc,
+            seed: args.seed,
+        },
+        steps_per_update: args.steps_per_update,
+        max_frames: args.max_steps,
+    };
+    config
+        .learner
+        .validate()
+        .map_err(|e| bad_input(e.to_string()))?;
+
+    let mut demos = match &args.demos {
+        Some(path) => Some(load_demos(path, task, action_order)?),
+        None => None,
+    };
+    let run_dir = args.run_dir.clone().unwrap_or_else(|| {
+        PathBuf::from(format!("runs/serial-{}-s{}", task.short_name(), args.seed))
+    });
+    std::fs::create_dir_all(&run_dir)
+        .with_context(|| format!("creating run dir {}", run_dir.display()))?;
+    let checkpoint = run_dir.join("checkpoint.safetensors");
+    let metrics_path = run_dir.join("metrics.jsonl");
+
+    let env = MiniGridVecEnv::new(VecEnvConfig {
+        task,
+        rng_kind,
+        action_order,
+        num_envs: args.envs,
+        levels,
+        sampler_seed: args.seed,
+        first_slot: 0,
+    })?;
+    let device = headstart_policy::default_device()?;
+    let mut run = if args.resume {
+        let bytes = std::fs::read(&checkpoint).map_err(|e| {
+            bad_input(format!(
+                "--resume: cannot read {}: {e}",
+                checkpoint.display()
+            ))
+        })?;
+        let mut run =
+            SerialRun::resume(&bytes, env, &device).map_err(|e| resume_error(&checkpoint, e))?;
+        // The checkpoint must come from a run with these arguments (only --max-steps may change).
+        let saved = SerialConfig {
+            max_frames: config.max_frames,
+            ..run.config().clone()
+        };
+        if saved != config {
+            return Err(bad_input(format!(
+                "--resume: {} was written with other arguments (saved {:?}, given {:?})",
+                checkpoint.display(),
+                saved,
+                config
+            )));
+        }
+        run.set_max_frames(config.max_frames);
+        truncate_metrics(&metrics_path, run.learner().counters().updates)?;
+        run
+    } else {
+        SerialRun::new(config.clone(), env, &device)?
+    };
+    let mut metrics = OpenOptions::new()
+        .create(true)
+        .append(args.resume)
+        .write(true)
+        .truncate(!args.resume)
+        .open(&metrics_path)
+        .with_context(|| format!("opening {}", metrics_path.display()))?;
+
+    if let Some(loss) = run.pretrain(demo_source(&mut demos))? {
+        tracing::info!(
+            pretrain_steps = args.pretrain_steps,
+            loss,
+            "BC pre-training done"
+        );
+    }
+    let mut last: Option<MetricsRow> = None;
+    while !run.done() {
+        let row = run.update(demo_source(&mut demos))?;
+        writeln!(metrics, "{}", serde_json::to_string(&row)?)?;
+        metrics.flush()?;
+        if args.checkpoint_every > 0 && row.updates.is_multiple_of(args.checkpoint_every) {
+            write_atomic(&checkpoint, &run.checkpoint_bytes()?)?;
+        }
+        tracing::info!(
+            frames = row.frames,
+            return_mean100 = row.return_mean100,
+            fps = row.fps,
+            "update"
+        );
+        last = Some(row);
+    }
+    write_atomic(&checkpoint, &run.checkpoint_bytes()?)?;
+    let summary = serde_json::json!({
+        "run_dir": run_dir.display().to_string(),
+        "frames": run.learner().counters().frames,
+        "updates": run.learner().counters().updates,
+        "return_mean100": last.as_ref().and_then(|r| r.return_mean100),
+        "success_rate100": last.as_ref().and_then(|r| r.success_rate100),
+        "wall_s": last.as_ref().map(|r| r.wall_s),
+    });
+    println!("{summary}");
+    Ok(())
+}
+
+/// A checkpoint that does not fit the given arguments is the user's input being wrong.
+fn resume_error(path: &Path, e: LearnerError) -> anyhow::Error {
+    match e {
+        LearnerError::Checkpoint { reason, .. } => {
+            bad_input(format!("--resume: checkpoint {}: {reason}", path.display()))
+        }
+        LearnerError::Config { .. } => {
+            bad_input(format!("--resume: {e} (use the original run's arguments)"))
+        }
+        other => other.into(),
+    }
+}
+
+/// Keeps only the metrics rows up to `updates` (rows written after the last checkpoint are
+/// regenerated, identically, by the resumed run).
+fn truncate_metrics(path: &Path, updates: u64) -> anyhow::Result<()> {
+    let Ok(file) = File::open(path) else {
+        return Ok(());
+    };
+    let mut kept = String::new();
+    for line in BufReader::new(file).lines() {
+        let line = line?;
+        let row: MetricsRow =
+            serde_json::from_str(&line).with_context(|| format!("parsing {}", path.display()))?;
+        if row.updates <= updates {
+            kept.push_str(&line);
+            kept.push('\n');
+        }
+    }
+    write_atomic(path, kept.as_bytes())?;
+    Ok(())
+}
+
+/// Loads a demo dataset into memory, checking it was recorded on this task with this action order.
+fn load_demos(path: &Path, task: Task, action_order: ActionOrder) -> anyhow::Result<DemoTable> {
+    let mut reader = DatasetReader::open(path).map_err(|e| bad_input(format!("--demos: {e}")))?;
+    let meta = reader.metadata().clone();
+    if meta.env_id != task.info.gym_id {
+        return Err(bad_input(format!(
+            "--demos {}: recorded on {}, training on {}",
+            path.display(),
+            meta.env_id,
+            task.info.gym_id
+        )));
+    }
+    if meta.action_order != action_order.to_string() {
+        return Err(bad_input(format!(
+            "--demos {}: actions are in `{}` order, training uses `{action_order}` (pass --action-order {})",
+            path.display(),
+            meta.action_order,
+            meta.action_order
+        )));
+    }
+    if reader.num_steps() == 0 {
+        return Err(bad_input(format!(
+            "--demos {}: the dataset has no rows",
+            path.display()
+        )));
+    }
+    let obs = reader
+        .read_all_obs()
+        .map_err(|e| anyhow::anyhow!("--demos: {e}"))?;
+    let table = DemoTable::new(meta.obs_len(), obs, reader.actions().to_vec())
+        .map_err(|e| bad_input(format!("--demos {}: {e}", path.display())))?;
+    tracing::info!(rows = table.num_rows(), "loaded demonstrations");
+    Ok(table)
+}
+
+fn demo_source(demos: &mut Option<DemoTable>) -> Option<&mut dyn DemoSource> {
+    demos.as_mut().map(|t| t as &mut dyn DemoSource)
+}

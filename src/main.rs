@@ -1,0 +1,70 @@
+//! `headstart`: one binary carrying every role and tool (see ARCHITECTURE.md, "Layout").
+//!
+//! Each subcommand lives in its own module under `cmd/`. Errors are `anyhow` here at the
+//! binary edge; an error whose chain holds a [`cmd::BadInput`] (unknown task, bad seed,
+//! action out of range, ...) exits with code 2, like clap's own usage errors, and
+//! everything else exits with code 1.
+
+mod cmd;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "headstart",
+    version,
+    about = "RL in procedurally generated environments, sped up by offline demonstrations"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Benchmarks that print one JSON line each.
+    #[command(subcommand)]
+    Bench(cmd::bench::BenchCommand),
+    /// Demonstration datasets: generate, import-npy, verify, stats, export.
+    #[command(subcommand)]
+    Demos(cmd::demos::DemosCommand),
+    /// Run environments directly: replay actions on a level, benchmark stepping.
+    #[command(subcommand)]
+    Env(cmd::env::EnvCommand),
+    /// Train a policy (`--serial`: vector env and learner in one process).
+    Train(cmd::train::TrainArgs),
+}
+
+fn main() -> ExitCode {
+    init_tracing();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Bench(command) => cmd::bench::run(command),
+        Command::Demos(command) => cmd::demos::run(command),
+        Command::Env(command) => cmd::env::run(command),
+        Command::Train(args) => cmd::train::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            if error.chain().any(|cause| cause.is::<cmd::BadInput>()) {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
+
+/// Logs go to stderr (stdout carries JSON output), filtered by `RUST_LOG` (default `warn`).
+fn init_tracing() {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}

@@ -1,0 +1,265 @@
+//! The subscribing end of an shm channel.
+
+use std::fs::File;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use bytes::{Bytes, BytesMut};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use tokio::sync::mpsc;
+
+use super::frames::{self, FIN_ACK_BASE, HELLO_BASE};
+use super::{MAX_PUBLISHERS, liveness};
+use crate::{Envelope, TransportError};
+
+/// Whole messages buffered between shared memory and the consumer.
+const QUEUE: usize = 32;
+/// How long the thread sleeps in `timed_wait` when nothing happens (it checks for shutdown
+/// at least this often).
+const IDLE_WAIT: Duration = Duration::from_millis(100);
+
+/// Receives messages from up to [`MAX_PUBLISHERS`] shm publishers.
+pub struct ShmSubscriber {
+    name: String,
+    messages: mpsc::Receiver<Envelope>,
+    shutdown: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl ShmSubscriber {
+    /// Claims the channel (one subscriber per name), cleans what dead processes left
+    /// behind, creates the services and starts receiving.
+    pub fn bind(channel: &str) -> Result<Self, TransportError> {
+        crate::address::validate_shm_name(channel).map_err(|reason| {
+            TransportError::BadAddress {
+                address: format!("shm://{channel}"),
+                reason,
+            }
+        })?;
+        let lock = claim(channel)?;
+        let (tx, messages) = mpsc::channel(QUEUE);
+        // A std channel: `bind` may run inside or outside a tokio runtime.
+        let (started_tx, started_rx) = std::sync::mpsc::sync_channel(1);
+        let shutdown = Arc::new(AtomicBool::new(false));
+        let worker = Worker {
+            channel: channel.to_string(),
+            _lock: lock,
+            messages: tx,
+            shutdown: shutdown.clone(),
+        };
+        let thread = std::thread::Builder::new()
+            .name("shm-sub".into())
+            .spawn(move || worker.run(started_tx))
+            .map_err(|source| TransportError::Io {
+                path: "spawning the shm subscriber thread".into(),
+                source,
+            })?;
+        match started_rx.recv() {
+            Ok(Ok(())) => Ok(Self {
+                name: channel.to_string(),
+                messages,
+                shutdown,
+                thread: Some(thread),
+            }),
+            Ok(Err(error)) => Err(error),
+            Err(_) => Err(TransportError::shm(
+                "subscriber thread",
+                "exited while starting",
+            )),
+        }
+    }
+
+    /// The channel name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The next message from any publisher.
+    pub async fn recv(&mut self) -> Option<Envelope> {
+        self.messages.recv().await
+    }
+}
+
+impl Drop for ShmSubscriber {
+    fn drop(&mut self) {
+        self.shutdown.store(true, Ordering::Release);
+        // Closing the queue unblocks a worker waiting for room in it.
+        self.messages.close();
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+/// The subscriber lock; a short retry tolerates publishers' momentary liveness probes.
+fn claim(channel: &str) -> Result<File, TransportError> {
+    let path = liveness::subscriber_lock_path(channel);
+    let deadline = Instant::now() + Duration::from_millis(300);
+    loop {
+        if let Some(lock) = liveness::try_hold(&path)? {
+            return Ok(lock);
+        }
+        if Instant::now() > deadline {
+            return Err(TransportError::SubscriberExists {
+                address: format!("shm://{channel}"),
+            });
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// A message being reassembled from chunks, per publisher slot.
+struct Assembly {
+    session: u64,
+    sequence: u64,
+    next_chunk: u32,
+    bytes: BytesMut,
+}
+
+struct Worker {
+    channel: String,
+    /// Held (never read): tells publishers this subscriber is alive.
+    _lock: File,
+    messages: mpsc::Sender<Envelope>,
+    shutdown: Arc<AtomicBool>,
+}
+
+impl Worker {
+    fn run(self, started: std::sync::mpsc::SyncSender<Result<(), TransportError>>) {
+        let setup = || -> Result<_, TransportError> {
+            let node = frames::node("subscriber")?;
+            // Stale state: ports and segments of processes that died without cleaning up.
+            let cleaned = node.try_cleanup_dead_nodes();
+            if cleaned.cleanups > 0 {
+                tracing::info!(channel = %self.channel, nodes = cleaned.cleanups, "removed stale iceoryx2 nodes");
+            }
+            let subscriber = frames::frames(&node, &self.channel, true)?
+                .subscriber_builder()
+                .create()
+                .map_err(|e| TransportError::shm("creating the subscriber port", e))?;
+            let wake = frames::event(&node, &self.channel, "wake", true)?
+                .listener_builder()
+                .create()
+                .map_err(|e| TransportError::shm("creating the wake listener", e))?;
+            let ready = frames::event(&node, &self.channel, "ready", true)?
+                .notifier_builder()
+                .create()
+                .map_err(|e| TransportError::shm("creating the ready notifier", e))?;
+            Ok((node, subscriber, wake, ready))
+        };
+        let (_node, subscriber, wake, ready) = match setup() {
+            Ok(ports) => ports,
+            Err(error) => {
+                let _ = started.send(Err(error));
+                return;
+            }
+        };
+        let _ = started.send(Ok(()));
+
+        let mut assemblies: Vec<Option<Assembly>> = (0..MAX_PUBLISHERS).map(|_| None).collect();
+        let mut hellos = Vec::new();
+        let mut fin_acks = Vec::new();
+        while !self.shutdown.load(Ordering::Acquire) {
+            hellos.clear();
+            let waited = wake.timed_wait(
+                |event| {
+                    let id = event.id.as_value();
+                    if (HELLO_BASE..HELLO_BASE + MAX_PUBLISHERS).contains(&id) {
+                        hellos.push(id - HELLO_BASE);
+                    }
+                },
+                IDLE_WAIT,
+            );
+            if let Err(error) = waited {
+                tracing::error!(?error, channel = %self.channel, "shm wake wait failed");
+                return;
+            }
+            if !hellos.is_empty() {
+                // Connect to the new publishers first, then tell each it may send.
+                if let Err(error) = subscriber.update_connections() {
+                    tracing::error!(?error, "shm update_connections failed");
+                    return;
+                }
+                for &slot in &hellos {
+                    let _ = ready.notify_with_custom_event_id(EventId::new(HELLO_BASE + slot));
+                }
+            }
+            fin_acks.clear();
+            loop {
+                let sample = match subscriber.receive() {
+                    Ok(Some(sample)) => sample,
+                    Ok(None) => break,
+                    Err(error) => {
+                        tracing::error!(?error, "shm receive failed");
+                        return;
+                    }
+                };
+                let header = *sample.user_header();
+                let slot = header.slot as usize;
+                if slot >= MAX_PUBLISHERS {
+                    tracing::warn!(slot, "shm frame with an invalid slot dropped");
+                    continue;
+                }
+                if header.chunk_count == 0 {
+                    fin_acks.push(slot);
+                    assemblies[slot] = None;
+                    continue;
+                }
+                let complete = assemble(&mut assemblies[slot], &header, sample.payload());
+                drop(sample);
+                if let Some(payload) = complete {
+                    let name_len = (header.name_len as usize).min(header.name.len());
+                    let envelope = Envelope {
+                        publisher: String::from_utf8_lossy(&header.name[..name_len]).into_owned(),
+                        session: header.session,
+                        sequence: header.sequence,
+                        payload,
+                    };
+                    // Blocking here is the backpressure: publishers' buffers fill and they wait.
+                    if self.messages.blocking_send(envelope).is_err() {
+                        return;
+                    }
+                }
+            }
+            for &slot in &fin_acks {
+                let _ = ready.notify_with_custom_event_id(EventId::new(FIN_ACK_BASE + slot));
+            }
+        }
+    }
+}
+
+/// Adds one chunk; returns the message when it is complete. A chunk that does not continue
+/// the slot's current message (a publisher that died mid-message and was replaced) starts over.
+fn assemble(
+    slot: &mut Option<Assembly>,
+    header: &frames::FrameHeader,
+    piece: &[u8],
+) -> Option<Bytes> {
+    if header.chunk_count == 1 {
+        *slot = None;
+        return Some(Bytes::copy_from_slice(piece));
+    }
+    let continues = matches!(slot, Some(a) if a.session == header.session && a.sequence == header.sequence && a.next_chunk == header.chunk_index);
+    if !continues {
+        if header.chunk_index != 0 {
+            *slot = None;
+            tracing::warn!(slot = header.slot, "shm chunk out of order dropped");
+            return None;
+        }
+        *slot = Some(Assembly {
+            session: header.session,
+            sequence: header.sequence,
+            next_chunk: 0,
+            bytes: BytesMut::with_capacity(header.message_len as usize),
+        });
+    }
+    let assembly = slot.as_mut().expect("set above");
+    assembly.bytes.extend_from_slice(piece);
+    assembly.next_chunk += 1;
+    if assembly.next_chunk == header.chunk_count {
+        return slot.take().map(|a| a.bytes.freeze());
+    }
+    None
+}
