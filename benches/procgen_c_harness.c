@@ -28,8 +28,8 @@ static struct option opt_bytes(const char *name, const void *data, int count) {
     return o;
 }
 
-static double now(void) {
-    struct timespec ts; clock_gettime(CLOCK_MONOTONIC, &ts);
+static double clock_seconds(clockid_t clock) {
+    struct timespec ts; clock_gettime(clock, &ts);
     return ts.tv_sec + ts.tv_nsec * 1e-9;
 }
 
@@ -96,7 +96,7 @@ int main(int argc, char **argv) {
 
     uint64_t rng = 0x9e3779b97f4a7c15ull;
     long vector_steps = (total_steps + num - 1) / num, episodes = 0;
-    double start = now();
+    double start = clock_seconds(CLOCK_MONOTONIC), cpu_start = clock_seconds(CLOCK_THREAD_CPUTIME_ID);
     for (long t = 0; t < vector_steps; t++) {
         for (int e = 0; e < num; e++) {
             rng ^= rng << 13; rng ^= rng >> 7; rng ^= rng << 17;
@@ -106,11 +106,13 @@ int main(int argc, char **argv) {
         observe(env);
         for (int e = 0; e < num; e++) episodes += first[e];
     }
-    double seconds = now() - start;
+    double seconds = clock_seconds(CLOCK_MONOTONIC) - start;
+    double cpu_seconds = clock_seconds(CLOCK_THREAD_CPUTIME_ID) - cpu_start;
     long steps = vector_steps * num;
     printf("{\"task\":\"procgen:%s\",\"impl\":\"c-libenv\",\"envs\":%d,\"threads\":1,"
-           "\"steps\":%ld,\"episodes\":%ld,\"seconds\":%.6f,\"steps_per_sec\":%.1f}\n",
-           game, num, steps, episodes, seconds, steps / seconds);
+           "\"steps\":%ld,\"episodes\":%ld,\"seconds\":%.6f,\"steps_per_sec\":%.1f,"
+           "\"cpu_seconds\":%.6f,\"steps_per_cpu_sec\":%.1f}\n",
+           game, num, steps, episodes, seconds, steps / seconds, cpu_seconds, steps / cpu_seconds);
     close_env(env);
     return 0;
 }

@@ -28,12 +28,13 @@ def bench_gym3(game, envs, vector_steps, num_levels, rng):
     env.observe()
     actions = rng.integers(0, 15, size=(vector_steps, envs), dtype=np.int32)
     episodes = 0
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.thread_time()
     for t in range(vector_steps):
         env.act(actions[t])
         _, _, first = env.observe()
         episodes += int(first.sum())
-    return time.perf_counter() - start, episodes
+    # num_threads=0: libenv steps inline, so this thread's CPU time is all the work.
+    return time.perf_counter() - start, time.thread_time() - cpu_start, episodes
 
 
 def bench_envpool(game, envs, vector_steps, num_levels, rng):
@@ -47,11 +48,12 @@ def bench_envpool(game, envs, vector_steps, num_levels, rng):
     env.reset()
     actions = rng.integers(0, 15, size=(vector_steps, envs), dtype=np.int32)
     episodes = 0
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     for t in range(vector_steps):
         _, _, terminated, truncated, _ = env.step(actions[t])
         episodes += int(np.logical_or(terminated, truncated).sum())
-    return time.perf_counter() - start, episodes
+    # EnvPool steps in its own worker thread: count the whole process's CPU time.
+    return time.perf_counter() - start, time.process_time() - cpu_start, episodes
 
 
 def main():
@@ -64,11 +66,12 @@ def main():
     args = parser.parse_args()
     vector_steps = -(-args.steps // args.envs)
     run = bench_gym3 if args.impl == "gym3" else bench_envpool
-    seconds, episodes = run(args.game, args.envs, vector_steps, args.num_levels, np.random.default_rng(0))
+    seconds, cpu_seconds, episodes = run(args.game, args.envs, vector_steps, args.num_levels, np.random.default_rng(0))
     steps = vector_steps * args.envs
     print(json.dumps({
         "task": f"procgen:{args.game}", "impl": args.impl, "envs": args.envs, "threads": 1,
         "steps": steps, "episodes": episodes, "seconds": seconds, "steps_per_sec": steps / seconds,
+        "cpu_seconds": cpu_seconds, "steps_per_cpu_sec": steps / cpu_seconds,
     }))
 
 

@@ -30,12 +30,17 @@ fn address(kind: Kind, test: &str) -> String {
 }
 
 fn subscriber(address: &str, extra: &[&str]) -> (PeerProcess, String) {
+    let (peer, ready) = subscriber_ready(address, extra);
+    (peer, ready["address"].as_str().unwrap().to_string())
+}
+
+/// Starts a subscriber and returns its ready line.
+fn subscriber_ready(address: &str, extra: &[&str]) -> (PeerProcess, Value) {
     let mut args = vec!["bench", "transport-peer", "subscribe", "--address", address];
     args.extend_from_slice(extra);
     let mut peer = PeerProcess::spawn(Path::new(EXE), &args).unwrap();
     let ready = peer.next_event("ready").unwrap();
-    let bound = ready["address"].as_str().unwrap().to_string();
-    (peer, bound)
+    (peer, ready)
 }
 
 fn publisher(address: &str, name: &str, extra: &[&str]) -> PeerProcess {

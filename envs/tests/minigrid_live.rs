@@ -4,6 +4,7 @@
 
 mod minigrid_support;
 
+use std::path::PathBuf;
 use std::process::Command;
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -11,6 +12,20 @@ use headstart_envs::minigrid::Task;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use serde_json::Value;
+
+/// `HEADSTART_PYTHON`, else the project venv; a missing interpreter fails the test.
+pub fn python() -> PathBuf {
+    let path = std::env::var_os("HEADSTART_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| minigrid_support::workspace_root().join(".venv/bin/python"));
+    assert!(
+        path.exists(),
+        "Python interpreter {} not found: run scripts/setup.sh (it creates .venv with minigrid 3.2.0), \
+         or point HEADSTART_PYTHON at one",
+        path.display()
+    );
+    path
+}
 
 /// Level seeds per (task, RNG backend); MN12S10 resets cost Python ~130 ms each.
 const SEEDS_PER_CASE: usize = 2;
@@ -47,7 +62,7 @@ fn fresh_random_seeds_match_python_minigrid() {
         }
     }
     let script = minigrid_support::workspace_root().join("scripts/python/minigrid_conformance.py");
-    let mut command = Command::new(minigrid_support::python());
+    let mut command = Command::new(python());
     command.arg(&script).arg("live");
     for case in &cases {
         command.arg("--case").arg(case);

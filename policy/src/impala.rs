@@ -51,8 +51,8 @@ fn pool_dim(x: &Tensor, dim: usize) -> Result<Tensor, PolicyError> {
 
 #[derive(Clone)]
 struct ResBlock {
-    conv0: Conv2d,
-    conv1: Conv2d,
+    conv0: Conv3x3,
+    conv1: Conv3x3,
 }
 
 impl ResBlock {
@@ -65,7 +65,7 @@ impl ResBlock {
 
 #[derive(Clone)]
 struct ConvSequence {
-    conv: Conv2d,
+    conv: Conv3x3,
     res: [ResBlock; 2],
 }
 
@@ -94,16 +94,59 @@ fn get(tensors: &HashMap<String, Tensor>, key: String) -> Result<Tensor, PolicyE
         .ok_or(PolicyError::MissingParam { name: key })
 }
 
-fn conv(tensors: &HashMap<String, Tensor>, prefix: &str) -> Result<Conv2d, PolicyError> {
-    // 3x3, stride 1, padding 1: keeps the spatial size.
-    let cfg = Conv2dConfig {
-        padding: 1,
-        ..Default::default()
-    };
-    Ok(Conv2d::new(
+/// A 3x3 convolution, stride 1, zero padding 1 (keeps the spatial size), weight
+/// `[Cout, Cin, 3, 3]` as PyTorch.
+#[derive(Clone)]
+pub struct Conv3x3 {
+    weight: Tensor,
+    bias: Tensor,
+    native: Conv2d,
+}
+
+impl Conv3x3 {
+    pub fn new(weight: Tensor, bias: Tensor) -> Self {
+        let cfg = Conv2dConfig {
+            padding: 1,
+            ..Default::default()
+        };
+        let native = Conv2d::new(weight.clone(), Some(bias.clone()), cfg);
+        Self {
+            weight,
+            bias,
+            native,
+        }
+    }
+
+    /// On CPU: im2col + one batched matmul, built from differentiable ops. candle's CPU
+    /// conv2d backward is a naive loop (IMPALA fwd+bwd at batch 256 took 18 s against
+    /// PyTorch's 0.65 s); narrow/stack/matmul have fast backward passes. Elsewhere (CUDA):
+    /// candle's own conv2d.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor, PolicyError> {
+        if !x.device().is_cpu() {
+            return Ok(self.native.forward(x)?);
+        }
+        let (b, c, h, w) = x.dims4()?;
+        let cout = self.weight.dim(0)?;
+        let padded = x.pad_with_zeros(2, 1, 1)?.pad_with_zeros(3, 1, 1)?;
+        // Slot k = dy * 3 + dx holds the input shifted by (dy - 1, dx - 1): [B, C, 9, H, W],
+        // matching the weight's [Cin, kh, kw] flattening.
+        let mut shifts = Vec::with_capacity(9);
+        for dy in 0..3 {
+            for dx in 0..3 {
+                shifts.push(padded.narrow(2, dy, h)?.narrow(3, dx, w)?);
+            }
+        }
+        let cols = Tensor::stack(&shifts, 2)?.reshape((b, c * 9, h * w))?;
+        let weight = self.weight.reshape((cout, c * 9))?.broadcast_left(b)?;
+        let out = weight.matmul(&cols)?.reshape((b, cout, h, w))?;
+        Ok(out.broadcast_add(&self.bias.reshape((1, cout, 1, 1))?)?)
+    }
+}
+
+fn conv(tensors: &HashMap<String, Tensor>, prefix: &str) -> Result<Conv3x3, PolicyError> {
+    Ok(Conv3x3::new(
         get(tensors, format!("{prefix}.weight"))?,
-        Some(get(tensors, format!("{prefix}.bias"))?),
-        cfg,
+        get(tensors, format!("{prefix}.bias"))?,
     ))
 }
 

@@ -32,31 +32,33 @@ pub fn init_values(shape: &[usize], init: Init, rng: &mut Pcg64) -> Vec<f32> {
 /// times `gain`, as `torch.nn.init.orthogonal_`: QR of a standard normal matrix, with the
 /// signs fixed so that R has a positive diagonal (modified Gram-Schmidt gives that directly).
 pub fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut Pcg64) -> Vec<f32> {
-    // Work on the tall orientation: `tall` is long x short, orthonormalise its short columns.
+    // Orthonormalise the `short` vectors of length `long` (the columns of the tall
+    // orientation), each stored contiguously: vecs[j * long + i] = tall[i][j].
     let (long, short) = if rows >= cols {
         (rows, cols)
     } else {
         (cols, rows)
     };
-    let mut tall: Vec<f64> = (0..long * short)
-        .map(|_| rng.sample(StandardNormal))
-        .collect();
-    // Column j of `tall` is tall[i * short + j] for i in 0..long.
+    let mut vecs = vec![0f64; long * short];
+    // Draws fill the tall matrix in row-major order.
+    for i in 0..long {
+        for j in 0..short {
+            vecs[j * long + i] = rng.sample(StandardNormal);
+        }
+    }
     for j in 0..short {
+        let (done, rest) = vecs.split_at_mut(j * long);
+        let v = &mut rest[..long];
         for k in 0..j {
-            let dot: f64 = (0..long)
-                .map(|i| tall[i * short + j] * tall[i * short + k])
-                .sum();
-            for i in 0..long {
-                tall[i * short + j] -= dot * tall[i * short + k];
+            let u = &done[k * long..(k + 1) * long];
+            let dot: f64 = u.iter().zip(v.iter()).map(|(a, b)| a * b).sum();
+            for (x, &y) in v.iter_mut().zip(u) {
+                *x -= dot * y;
             }
         }
-        let norm: f64 = (0..long)
-            .map(|i| tall[i * short + j].powi(2))
-            .sum::<f64>()
-            .sqrt();
-        for i in 0..long {
-            tall[i * short + j] /= norm;
+        let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        for x in v.iter_mut() {
+            *x /= norm;
         }
     }
     let mut out = vec![0f32; rows * cols];
@@ -64,9 +66,9 @@ pub fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut Pcg64) -> Vec<f
         for c in 0..cols {
             // Tall orientation is the matrix itself when rows >= cols, its transpose otherwise.
             let v = if rows >= cols {
-                tall[r * short + c]
+                vecs[c * long + r]
             } else {
-                tall[c * short + r]
+                vecs[r * long + c]
             };
             out[r * cols + c] = (gain * v) as f32;
         }

@@ -159,3 +159,65 @@ fn impala_forward_and_backward_run_at_small_batch() {
         );
     }
 }
+
+#[test]
+fn im2col_conv_matches_candle_conv2d_forward_and_backward() {
+    use candle_core::Module;
+    use candle_nn::{Conv2d, Conv2dConfig};
+    use headstart_policy::impala::Conv3x3;
+    let dev = Device::Cpu;
+    let mut rng = Pcg64::seed_from_u64(21);
+    let mut rand_vec = |n: usize| -> Vec<f32> {
+        (0..n)
+            .map(|_| rand::Rng::random_range(&mut rng, -1.0f32..1.0))
+            .collect()
+    };
+    let (b, cin, cout, h, w) = (2, 3, 4, 6, 5);
+    let x = Var::from_tensor(
+        &Tensor::from_vec(rand_vec(b * cin * h * w), (b, cin, h, w), &dev).unwrap(),
+    )
+    .unwrap();
+    let wt = Var::from_tensor(
+        &Tensor::from_vec(rand_vec(cout * cin * 9), (cout, cin, 3, 3), &dev).unwrap(),
+    )
+    .unwrap();
+    let bias = Var::from_tensor(&Tensor::from_vec(rand_vec(cout), cout, &dev).unwrap()).unwrap();
+    // Weights on the output so the gradient is not uniform.
+    let mix = Tensor::from_vec(rand_vec(b * cout * h * w), (b, cout, h, w), &dev).unwrap();
+
+    let ours = Conv3x3::new(wt.as_tensor().clone(), bias.as_tensor().clone())
+        .forward(x.as_tensor())
+        .unwrap();
+    let cfg = Conv2dConfig {
+        padding: 1,
+        ..Default::default()
+    };
+    let theirs = Conv2d::new(wt.as_tensor().clone(), Some(bias.as_tensor().clone()), cfg)
+        .forward(x.as_tensor())
+        .unwrap();
+    let flat = |t: &Tensor| -> Vec<f32> { t.flatten_all().unwrap().to_vec1().unwrap() };
+    for (a, c) in flat(&ours).iter().zip(flat(&theirs)) {
+        assert!((a - c).abs() < 1e-5, "forward {a} vs {c}");
+    }
+    let ga = (ours * &mix)
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    let gb = (theirs * &mix)
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    for v in [&x, &wt, &bias] {
+        let (a, c) = (
+            flat(ga.get(v.as_tensor()).unwrap()),
+            flat(gb.get(v.as_tensor()).unwrap()),
+        );
+        for (p, q) in a.iter().zip(&c) {
+            assert!((p - q).abs() < 1e-4, "gradient {p} vs {q}");
+        }
+    }
+}

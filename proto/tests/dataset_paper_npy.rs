@@ -70,7 +70,7 @@ fn regroups_rows_by_episode_in_step_order() {
     );
     assert_eq!(
         first.actions,
-        vec![0, 1, 2, 3]
+        [0, 1, 2, 3]
             .iter()
             .map(|s| ((s + 63057) % 7) as u8)
             .collect::<Vec<_>>()
@@ -102,7 +102,7 @@ fn reads_npy_written_by_numpy_layout() {
     // A header exactly as numpy 1.x/2.x writes it for np.save(f, np.zeros((2, 307))).
     let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
     let mut header = "{'descr': '<f8', 'fortran_order': False, 'shape': (2, 307), }".to_owned();
-    while (10 + header.len() + 1) % 64 != 0 {
+    while !(10 + header.len() + 1).is_multiple_of(64) {
         header.push(' ');
     }
     header.push('\n');

@@ -129,7 +129,13 @@ async fn subscribe(args: SubscribeArgs) -> anyhow::Result<()> {
     let address = parse_address(&args.address)?;
     let sizes = parse_sizes(&args.sizes)?;
     let mut subscriber = AnySubscriber::bind(&address).await?;
-    emit(json!({"event": "ready", "address": subscriber.address().to_string()}));
+    let stale_nodes_removed = match &subscriber {
+        AnySubscriber::Shm(shm) => shm.stale_nodes_removed(),
+        AnySubscriber::Grpc(_) => 0,
+    };
+    emit(
+        json!({"event": "ready", "address": subscriber.address().to_string(), "stale_nodes_removed": stale_nodes_removed}),
+    );
 
     let deadline = Instant::now() + Duration::from_secs(args.timeout_s);
     let mut sessions: BTreeMap<(String, u64), u64> = BTreeMap::new();

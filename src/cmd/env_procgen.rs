@@ -167,7 +167,7 @@ pub fn bench(params: &BenchParams) -> anyhow::Result<()> {
     }
 
     let started = Instant::now();
-    let results: Vec<anyhow::Result<(u64, u64)>> = std::thread::scope(|scope| {
+    let results: Vec<anyhow::Result<ThreadResult>> = std::thread::scope(|scope| {
         let workers: Vec<_> = vec_envs
             .iter_mut()
             .enumerate()
@@ -179,13 +179,17 @@ pub fn bench(params: &BenchParams) -> anyhow::Result<()> {
             .collect()
     });
     let seconds = started.elapsed().as_secs_f64();
-    let (mut steps, mut episodes) = (0, 0);
+    let (mut steps, mut episodes, mut cpu_seconds) = (0, 0, Some(0.0));
     for result in results {
-        let (s, e) = result?;
-        steps += s;
-        episodes += e;
+        let result = result?;
+        steps += result.steps;
+        episodes += result.episodes;
+        cpu_seconds = cpu_seconds.zip(result.cpu_seconds).map(|(a, b)| a + b);
     }
     let steps_per_sec = steps as f64 / seconds;
+    // Per CPU-second of the stepping threads: far less sensitive than wall time to other
+    // processes competing for the cores, so it is the figure to compare implementations by.
+    let steps_per_cpu_sec = cpu_seconds.map(|cpu| steps as f64 / cpu);
     let layout = format!(
         "{} handles x ~{} envs, libenv num_threads=0",
         params.threads,
@@ -202,6 +206,8 @@ pub fn bench(params: &BenchParams) -> anyhow::Result<()> {
             "episodes": episodes,
             "seconds": seconds,
             "steps_per_sec": steps_per_sec,
+            "cpu_seconds": cpu_seconds,
+            "steps_per_cpu_sec": steps_per_cpu_sec,
         });
         println!("{line}");
     } else {
@@ -213,12 +219,29 @@ pub fn bench(params: &BenchParams) -> anyhow::Result<()> {
     Ok(())
 }
 
+struct ThreadResult {
+    steps: u64,
+    episodes: u64,
+    /// CPU time this thread spent stepping (None where /proc is unavailable).
+    cpu_seconds: Option<f64>,
+}
+
+/// CPU time of the calling thread so far: the first field of Linux's
+/// `/proc/thread-self/schedstat` (nanoseconds on CPU, the same clock as C's
+/// `CLOCK_THREAD_CPUTIME_ID` that benches/procgen_c_harness.c reads).
+fn thread_cpu_seconds() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let nanos: u64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(nanos as f64 * 1e-9)
+}
+
 fn random_policy(
     env: &mut ProcgenVecEnv,
     vector_steps: u64,
     seed: u64,
     thread: usize,
-) -> anyhow::Result<(u64, u64)> {
+) -> anyhow::Result<ThreadResult> {
+    let cpu_start = thread_cpu_seconds();
     let mut policy =
         Pcg64::seed_from_u64(seed ^ (thread as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
     let mut actions = vec![0u8; env.num_envs()];
@@ -230,7 +253,14 @@ fn random_policy(
         env.step(&actions)?;
         episodes += env.finished_episodes().len() as u64;
     }
-    Ok((vector_steps * env.num_envs() as u64, episodes))
+    let cpu_seconds = thread_cpu_seconds()
+        .zip(cpu_start)
+        .map(|(end, start)| end - start);
+    Ok(ThreadResult {
+        steps: vector_steps * env.num_envs() as u64,
+        episodes,
+        cpu_seconds,
+    })
 }
 
 #[cfg(test)]

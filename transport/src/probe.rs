@@ -68,7 +68,7 @@ pub fn payload(seed: u64, name: &str, sequence: u64, sizes: Sizes) -> Vec<u8> {
         Sizes::Mixed => match sequence {
             0 => 1,
             1 => MIXED_MAX,
-            _ if rng.next() % 64 == 0 => log_uniform(&mut rng, 64 << 10, MIXED_MAX),
+            _ if rng.next().is_multiple_of(64) => log_uniform(&mut rng, 64 << 10, MIXED_MAX),
             _ => log_uniform(&mut rng, 1, 64 << 10),
         },
     };

@@ -15,20 +15,6 @@ pub fn workspace_root() -> PathBuf {
         .to_path_buf()
 }
 
-/// `HEADSTART_PYTHON`, else the project venv; a missing interpreter fails the test.
-pub fn python() -> PathBuf {
-    let path = std::env::var_os("HEADSTART_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
-    assert!(
-        path.exists(),
-        "Python interpreter {} not found: run scripts/setup.sh (it creates .venv with minigrid 3.2.0), \
-         or point HEADSTART_PYTHON at one",
-        path.display()
-    );
-    path
-}
-
 fn field<'a>(value: &'a Value, key: &str) -> Result<&'a Value, String> {
     value
         .get(key)

@@ -39,6 +39,8 @@ pub struct DatasetWriter {
     file: Option<BufWriter<File>>,
     metadata: DatasetMetadata,
     header_slot: u64,
+    /// `finish` moved the file into place; nothing to clean up.
+    renamed: bool,
     actions: Vec<u8>,
     rewards: Vec<f32>,
     episode_lengths: Vec<u32>,
@@ -65,17 +67,19 @@ impl DatasetWriter {
             .unwrap_or_default();
         let temp_path = path.with_file_name(format!(".{file_name}.{}.partial", std::process::id()));
         let header_slot = reserved_header_len(&metadata.to_map(), &metadata.obs_shape);
-        let file = File::create(&temp_path).map_err(|error| DatasetError::io(&temp_path, error))?;
+        // Errors name the requested path: the temporary name is an implementation detail.
+        let file = File::create(&temp_path).map_err(|error| DatasetError::io(&path, error))?;
         let mut file = BufWriter::with_capacity(1 << 20, file);
         // Placeholder header; obs data follows right behind it.
         file.write_all(&vec![b' '; 8 + header_slot as usize])
-            .map_err(|error| DatasetError::io(&temp_path, error))?;
+            .map_err(|error| DatasetError::io(&path, error))?;
         Ok(DatasetWriter {
             path,
             temp_path,
             file: Some(file),
             metadata,
             header_slot,
+            renamed: false,
             actions: Vec::new(),
             rewards: Vec::new(),
             episode_lengths: Vec::new(),
@@ -147,7 +151,7 @@ impl DatasetWriter {
             .as_mut()
             .expect("file is only taken by finish, which consumes self");
         file.write_all(episode.obs)
-            .map_err(|error| DatasetError::io(&self.temp_path, error))?;
+            .map_err(|error| DatasetError::io(&self.path, error))?;
         self.actions.extend_from_slice(episode.actions);
         self.rewards.extend_from_slice(episode.rewards);
         self.episode_lengths.push(length_u32);
@@ -158,8 +162,8 @@ impl DatasetWriter {
 
     /// Writes the small columns and the header, flushes to disk and renames into place.
     pub fn finish(mut self) -> Result<WrittenDataset> {
-        let temp_path = self.temp_path.clone();
-        let io = |error| DatasetError::io(&temp_path, error);
+        let target = self.path.clone();
+        let io = |error| DatasetError::io(&target, error);
         let mut file = self.file.take().expect("finish runs once");
         file.write_all(&self.actions).map_err(io)?;
         write_le(&mut file, &self.rewards, |v| v.to_le_bytes()).map_err(io)?;
@@ -191,6 +195,7 @@ impl DatasetWriter {
         drop(file);
         std::fs::rename(&self.temp_path, &self.path)
             .map_err(|error| DatasetError::io(&self.path, error))?;
+        self.renamed = true;
         Ok(WrittenDataset {
             num_steps,
             num_episodes,
@@ -200,9 +205,10 @@ impl DatasetWriter {
 }
 
 impl Drop for DatasetWriter {
-    /// An unfinished writer removes its temporary file (finish already renamed it away).
+    /// An unfinished (or failed) writer removes its temporary file.
     fn drop(&mut self) {
-        if self.file.take().is_some() {
+        drop(self.file.take());
+        if !self.renamed {
             let _ = std::fs::remove_file(&self.temp_path);
         }
     }

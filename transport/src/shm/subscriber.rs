@@ -26,6 +26,7 @@ pub struct ShmSubscriber {
     messages: mpsc::Receiver<Envelope>,
     shutdown: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
+    stale_nodes_removed: u64,
 }
 
 impl ShmSubscriber {
@@ -57,11 +58,12 @@ impl ShmSubscriber {
                 source,
             })?;
         match started_rx.recv() {
-            Ok(Ok(())) => Ok(Self {
+            Ok(Ok(stale_nodes_removed)) => Ok(Self {
                 name: channel.to_string(),
                 messages,
                 shutdown,
                 thread: Some(thread),
+                stale_nodes_removed,
             }),
             Ok(Err(error)) => Err(error),
             Err(_) => Err(TransportError::shm(
@@ -74,6 +76,11 @@ impl ShmSubscriber {
     /// The channel name.
     pub fn name(&self) -> &str {
         &self.name
+    }
+
+    /// iceoryx2 nodes of dead processes that `bind` cleaned up.
+    pub fn stale_nodes_removed(&self) -> u64 {
+        self.stale_nodes_removed
     }
 
     /// The next message from any publisher.
@@ -127,7 +134,7 @@ struct Worker {
 }
 
 impl Worker {
-    fn run(self, started: std::sync::mpsc::SyncSender<Result<(), TransportError>>) {
+    fn run(self, started: std::sync::mpsc::SyncSender<Result<u64, TransportError>>) {
         let setup = || -> Result<_, TransportError> {
             let node = frames::node("subscriber")?;
             // Stale state: ports and segments of processes that died without cleaning up.
@@ -147,16 +154,16 @@ impl Worker {
                 .notifier_builder()
                 .create()
                 .map_err(|e| TransportError::shm("creating the ready notifier", e))?;
-            Ok((node, subscriber, wake, ready))
+            Ok((node, subscriber, wake, ready, cleaned.cleanups))
         };
-        let (_node, subscriber, wake, ready) = match setup() {
+        let (_node, subscriber, wake, ready, cleanups) = match setup() {
             Ok(ports) => ports,
             Err(error) => {
                 let _ = started.send(Err(error));
                 return;
             }
         };
-        let _ = started.send(Ok(()));
+        let _ = started.send(Ok(cleanups));
 
         let mut assemblies: Vec<Option<Assembly>> = (0..MAX_PUBLISHERS).map(|_| None).collect();
         let mut hellos = Vec::new();

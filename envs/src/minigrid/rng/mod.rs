@@ -58,14 +58,14 @@ pub trait IntegerSource {
 }
 
 impl IntegerSource for NumpyPcg64 {
-    #[inline]
+    #[inline(always)]
     fn integers(&mut self, low: i64, high: i64) -> i64 {
         NumpyPcg64::integers(self, low, high)
     }
 }
 
 impl IntegerSource for Gym021Mt19937 {
-    #[inline]
+    #[inline(always)]
     fn integers(&mut self, low: i64, high: i64) -> i64 {
         self.randint(low, high)
     }

@@ -1,0 +1,567 @@
+//! The table itself. Episodes are stored whole (their rows stay together and in time
+//! order); the rank index orders the evictable ones by (score, insertion id).
+//!
+//! Scores are refreshed incrementally and exactly. The paper's code recomputes S_global of
+//! *every* stored episode after each insertion, with counts that already include the new
+//! episodes (spec/method.md 1.1: the counter is updated for every finished episode, then
+//! `get_bonus` / `sort_and_drop` rescore the whole buffer). A stored episode's S_global
+//! only changes when the count of one of its own observations changes, so an inverted
+//! index (observation id -> stored episodes holding it) names exactly the episodes to
+//! rescore, each recomputed from scratch (no drift), and only their rank keys move.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+
+use headstart_proto::v1::Episode;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+
+use super::counts::{ObsId, VisitCounts};
+use super::rank::{RankKey, TotalF64};
+use super::score::{self, ObsProfile, Weights};
+use crate::config::{DemosConfig, FillPolicy, OfflinePolicy, RankMode};
+
+/// Where a batch of episodes came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Origin {
+    /// Finished episodes of the actors (SubmitEpisodes).
+    Online,
+    /// Offline demonstrations (SubmitDemos): pinned or ranked, maybe replicated.
+    Offline,
+}
+
+/// One episode in the table.
+#[derive(Debug, Clone)]
+pub struct StoredEpisode {
+    pub episode: Episode,
+    pub profile: ObsProfile,
+    pub ext: f64,
+    pub local: f64,
+    pub global: f64,
+    pub score: f64,
+    pub pinned: bool,
+    /// Rows still held: the whole length, or fewer after a row-level truncation.
+    pub kept_rows: usize,
+    /// A copy made by the "filled to capacity" replication (not counted in visit counts).
+    pub replica: bool,
+}
+
+impl StoredEpisode {
+    fn obs_len(&self) -> usize {
+        self.episode.observations.len() / self.profile.steps
+    }
+}
+
+/// Rejections that depend on the table's state (the call then changes nothing).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TableError {
+    #[error(
+        "pinned demos need {needed} rows but the demos table holds {capacity} and already pins {pinned}"
+    )]
+    PinnedOverCapacity {
+        needed: usize,
+        pinned: usize,
+        capacity: usize,
+    },
+    #[error("the demos table is empty")]
+    Empty,
+}
+
+/// What an insertion did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct InsertOutcome {
+    pub episodes: u64,
+    pub rows: u64,
+    /// Episodes evicted (new ones that did not make the cut included).
+    pub evicted: u64,
+    pub replicas: u64,
+    pub rescored: u64,
+}
+
+/// The paper's buffer table for the demos table.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DemoStats {
+    pub episodes: u64,
+    pub rows: u64,
+    pub levels: u64,
+    pub mean_return: f64,
+    pub mean_length: f64,
+    pub distinct_observations: u64,
+}
+
+#[derive(Debug)]
+pub struct DemoTable {
+    config: DemosConfig,
+    counts: VisitCounts,
+    episodes: BTreeMap<u64, StoredEpisode>,
+    /// Evictable (unpinned) episodes, lowest first.
+    rank: BTreeSet<RankKey>,
+    /// Observation id -> ids of stored episodes that contain it (each once).
+    by_obs: Vec<Vec<u64>>,
+    /// One-per-level mode: the unpinned episode held for each (env id, level seed).
+    level_best: HashMap<(String, u64), u64>,
+    rows: usize,
+    pinned_rows: usize,
+    next_id: u64,
+    /// Batches applied so far (seeds each batch's replication draws).
+    batches: u64,
+    /// Cumulative row ends per episode in id order, rebuilt lazily for sampling.
+    sampler: Option<Vec<(usize, u64)>>,
+}
+
+impl DemoTable {
+    pub fn new(config: DemosConfig) -> Self {
+        Self {
+            config,
+            counts: VisitCounts::default(),
+            episodes: BTreeMap::new(),
+            rank: BTreeSet::new(),
+            by_obs: Vec::new(),
+            level_best: HashMap::new(),
+            rows: 0,
+            pinned_rows: 0,
+            next_id: 0,
+            batches: 0,
+            sampler: None,
+        }
+    }
+
+    pub fn config(&self) -> &DemosConfig {
+        &self.config
+    }
+
+    fn weights(&self) -> Weights {
+        Weights {
+            w0: self.config.w0,
+            w1: self.config.w1,
+            w2: self.config.w2,
+        }
+    }
+
+    fn pins(&self, origin: Origin) -> bool {
+        origin == Origin::Offline && self.config.offline == OfflinePolicy::Pinned
+    }
+
+    /// Rejections that depend on the table (episodes are assumed validated).
+    pub fn check(&self, episodes: &[Episode], origin: Origin) -> Result<(), TableError> {
+        if self.pins(origin) && self.config.mode != RankMode::OnePerLevel {
+            let needed: usize = episodes.iter().map(|e| e.actions.len()).sum();
+            if self.pinned_rows + needed > self.config.capacity {
+                return Err(TableError::PinnedOverCapacity {
+                    needed,
+                    pinned: self.pinned_rows,
+                    capacity: self.config.capacity,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Inserts validated episodes (each at least one step) that passed [`Self::check`].
+    pub fn insert(&mut self, episodes: Vec<Episode>, origin: Origin) -> InsertOutcome {
+        let pinned = self.pins(origin);
+        self.batches += 1;
+        let mut outcome = InsertOutcome::default();
+        let mut touched: Vec<ObsId> = Vec::new();
+        let mut new_ids = Vec::with_capacity(episodes.len());
+        for episode in episodes {
+            let steps = episode.actions.len();
+            let obs_len = episode.observations.len() / steps;
+            let ids: Vec<ObsId> = episode
+                .observations
+                .chunks_exact(obs_len)
+                .map(|obs| self.counts.intern(obs))
+                .collect();
+            let profile = ObsProfile::new(&ids);
+            // Counts first: every finished episode counts +1 per step (repeats included)
+            // before any score is computed, as the paper's counter does.
+            for &(id, times) in &profile.distinct {
+                self.counts.add(id, u64::from(times));
+                touched.push(id);
+            }
+            outcome.episodes += 1;
+            outcome.rows += steps as u64;
+            new_ids.push(self.store(episode, profile, pinned, false));
+        }
+        outcome.rescored = self.rescore_touched(touched);
+        outcome.evicted += match self.config.mode {
+            RankMode::Rapid | RankMode::Fifo => self.evict_to_capacity(),
+            RankMode::OnePerLevel => self.keep_best_per_level(&new_ids),
+        };
+        if origin == Origin::Offline
+            && self.config.fill == FillPolicy::Replicate
+            && self.config.mode != RankMode::OnePerLevel
+        {
+            outcome.replicas = self.replicate(&new_ids);
+        }
+        outcome
+    }
+
+    /// Adds an episode (score not yet computed) and indexes its observations.
+    fn store(&mut self, episode: Episode, profile: ObsProfile, pinned: bool, replica: bool) -> u64 {
+        let id = self.next_id;
+        self.next_id += 1;
+        for &(obs, _) in &profile.distinct {
+            let obs = obs as usize;
+            if self.by_obs.len() <= obs {
+                self.by_obs.resize_with(obs + 1, Vec::new);
+            }
+            self.by_obs[obs].push(id);
+        }
+        let steps = profile.steps;
+        let ext = score::extrinsic(&episode.rewards);
+        let local = score::local(&profile);
+        self.rows += steps;
+        if pinned {
+            self.pinned_rows += steps;
+        }
+        self.episodes.insert(
+            id,
+            StoredEpisode {
+                episode,
+                profile,
+                ext,
+                local,
+                global: f64::NAN,
+                score: f64::NAN,
+                pinned,
+                kept_rows: steps,
+                replica,
+            },
+        );
+        self.sampler = None;
+        id
+    }
+
+    fn key(&self, id: u64, stored: &StoredEpisode) -> RankKey {
+        let score = match self.config.mode {
+            RankMode::Fifo => 0.0,
+            RankMode::Rapid | RankMode::OnePerLevel => stored.score,
+        };
+        RankKey {
+            score: TotalF64(score),
+            id,
+        }
+    }
+
+    /// Recomputes every stored episode holding one of `touched`; returns how many.
+    fn rescore_touched(&mut self, touched: Vec<ObsId>) -> u64 {
+        let affected: BTreeSet<u64> = touched
+            .into_iter()
+            .flat_map(|obs| self.by_obs[obs as usize].iter().copied())
+            .collect();
+        for &id in &affected {
+            self.rescore(id);
+        }
+        affected.len() as u64
+    }
+
+    fn rescore(&mut self, id: u64) {
+        let weights = self.weights();
+        let stored = &self.episodes[&id];
+        let old_key = self.key(id, stored);
+        let global = score::global(&stored.profile, &self.counts);
+        let total = score::total(weights, stored.ext, stored.local, global);
+        let pinned = stored.pinned;
+        let stored = self
+            .episodes
+            .get_mut(&id)
+            .expect("rescored episode is stored");
+        stored.global = global;
+        stored.score = total;
+        if !pinned {
+            self.rank.remove(&old_key);
+            let key = self.key(id, &self.episodes[&id]);
+            self.rank.insert(key);
+        }
+    }
+
+    fn remove(&mut self, id: u64) -> StoredEpisode {
+        let stored = self
+            .episodes
+            .remove(&id)
+            .expect("removed episode is stored");
+        self.rank.remove(&self.key(id, &stored));
+        for &(obs, _) in &stored.profile.distinct {
+            let holders = &mut self.by_obs[obs as usize];
+            if let Some(at) = holders.iter().position(|&h| h == id) {
+                holders.swap_remove(at);
+            }
+        }
+        self.rows -= stored.kept_rows;
+        if stored.pinned {
+            self.pinned_rows -= stored.kept_rows;
+        }
+        let level = (stored.episode.env_id.clone(), stored.episode.level_seed);
+        if self.level_best.get(&level) == Some(&id) {
+            self.level_best.remove(&level);
+        }
+        self.sampler = None;
+        stored
+    }
+
+    /// Rapid and FIFO: drop the lowest-ranked episodes until the rows fit (whole episodes,
+    /// or, with `row_truncation`, the last one cut down to the rows that still fit).
+    fn evict_to_capacity(&mut self) -> u64 {
+        let mut evicted = 0;
+        while self.rows > self.config.capacity {
+            let Some(&lowest) = self.rank.first() else {
+                break;
+            };
+            let excess = self.rows - self.config.capacity;
+            let stored = self.episodes.get_mut(&lowest.id).expect("ranked is stored");
+            if self.config.row_truncation && stored.kept_rows > excess {
+                stored.kept_rows -= excess;
+                self.rows -= excess;
+                self.sampler = None;
+                break;
+            }
+            self.remove(lowest.id);
+            evicted += 1;
+        }
+        evicted
+    }
+
+    /// One-per-level: each new unpinned episode competes with its level's holder; the
+    /// higher return wins, then the fewer steps; on a full tie the holder stays.
+    fn keep_best_per_level(&mut self, new_ids: &[u64]) -> u64 {
+        let mut evicted = 0;
+        for &id in new_ids {
+            let stored = &self.episodes[&id];
+            if stored.pinned {
+                continue;
+            }
+            let level = (stored.episode.env_id.clone(), stored.episode.level_seed);
+            let Some(&holder) = self.level_best.get(&level) else {
+                self.level_best.insert(level, id);
+                continue;
+            };
+            let held = &self.episodes[&holder];
+            let better = stored.ext > held.ext
+                || (stored.ext == held.ext && stored.profile.steps < held.profile.steps);
+            if better {
+                self.remove(holder);
+                self.level_best.insert(level, id);
+            } else {
+                self.remove(id);
+            }
+            evicted += 1;
+        }
+        evicted
+    }
+
+    /// "Filled to max capacity": whole copies of the batch's surviving episodes, drawn
+    /// uniformly (seeded by the table seed and the batch number), while one still fits.
+    fn replicate(&mut self, new_ids: &[u64]) -> u64 {
+        let originals: Vec<u64> = new_ids
+            .iter()
+            .copied()
+            .filter(|id| self.episodes.contains_key(id))
+            .collect();
+        let mut rng = Pcg64::seed_from_u64(
+            self.config.seed ^ self.batches.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        let mut made = 0;
+        loop {
+            let room = self.config.capacity.saturating_sub(self.rows);
+            let fitting: Vec<u64> = originals
+                .iter()
+                .copied()
+                .filter(|id| self.episodes[id].kept_rows <= room)
+                .collect();
+            if fitting.is_empty() {
+                return made;
+            }
+            let source = &self.episodes[&fitting[rng.random_range(0..fitting.len())]];
+            let (episode, profile, pinned) = (
+                source.episode.clone(),
+                source.profile.clone(),
+                source.pinned,
+            );
+            let id = self.store(episode, profile, pinned, true);
+            self.rescore(id);
+            made += 1;
+        }
+    }
+
+    /// `batch` rows drawn uniformly over all rows, with replacement, from `seed`.
+    /// Returns the observations back to back and the actions.
+    pub fn sample(&mut self, batch: usize, seed: u64) -> Result<(Vec<u8>, Vec<u8>), TableError> {
+        if self.rows == 0 {
+            return Err(TableError::Empty);
+        }
+        let episodes = &self.episodes;
+        let ends = self.sampler.get_or_insert_with(|| {
+            let mut end = 0;
+            episodes
+                .iter()
+                .map(|(&id, stored)| {
+                    end += stored.kept_rows;
+                    (end, id)
+                })
+                .collect()
+        });
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let obs_len = episodes.values().next().map_or(0, StoredEpisode::obs_len);
+        let mut observations = Vec::with_capacity(batch * obs_len);
+        let mut actions = Vec::with_capacity(batch);
+        for _ in 0..batch {
+            let row = rng.random_range(0..self.rows);
+            let at = ends.partition_point(|&(end, _)| end <= row);
+            let (end, id) = ends[at];
+            let stored = &episodes[&id];
+            let step = row - (end - stored.kept_rows);
+            let len = stored.obs_len();
+            observations
+                .extend_from_slice(&stored.episode.observations[step * len..(step + 1) * len]);
+            actions.push(stored.episode.actions[step]);
+        }
+        Ok((observations, actions))
+    }
+
+    pub fn stats(&self) -> DemoStats {
+        let episodes = self.episodes.len() as u64;
+        let levels: BTreeSet<(&str, u64)> = self
+            .episodes
+            .values()
+            .map(|s| (s.episode.env_id.as_str(), s.episode.level_seed))
+            .collect();
+        let ratio = |num: f64| {
+            if episodes == 0 {
+                0.0
+            } else {
+                num / episodes as f64
+            }
+        };
+        DemoStats {
+            episodes,
+            rows: self.rows as u64,
+            levels: levels.len() as u64,
+            mean_return: ratio(self.episodes.values().map(|s| s.ext).sum()),
+            mean_length: ratio(self.rows as f64),
+            distinct_observations: self.counts.len() as u64,
+        }
+    }
+
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    pub fn counts(&self) -> &VisitCounts {
+        &self.counts
+    }
+
+    /// Stored episodes by insertion id.
+    pub fn episodes(&self) -> impl Iterator<Item = (u64, &StoredEpisode)> {
+        self.episodes.iter().map(|(&id, s)| (id, s))
+    }
+
+    pub fn next_id(&self) -> u64 {
+        self.next_id
+    }
+
+    pub fn batches(&self) -> u64 {
+        self.batches
+    }
+
+    /// A stored episode as it is held (cut to its kept rows).
+    pub fn export(stored: &StoredEpisode) -> Episode {
+        let mut episode = stored.episode.clone();
+        let kept = stored.kept_rows;
+        if kept < stored.profile.steps {
+            let len = stored.obs_len();
+            episode.observations = episode.observations.slice(..kept * len);
+            episode.actions = episode.actions.slice(..kept);
+            episode.rewards.truncate(kept);
+        }
+        episode
+    }
+
+    /// Rebuilds a table from a snapshot: the visit counts in id order, then the stored
+    /// episodes with their ids, flags and kept rows; scores are recomputed from the counts.
+    pub fn restore(
+        config: DemosConfig,
+        counts: impl IntoIterator<Item = (Vec<u8>, u64)>,
+        stored: impl IntoIterator<Item = (u64, Episode, bool, bool, usize)>,
+        next_id: u64,
+        batches: u64,
+    ) -> Self {
+        let mut table = Self::new(config);
+        for (key, count) in counts {
+            let id = table.counts.intern(&key);
+            table.counts.add(id, count);
+        }
+        for (id, episode, pinned, replica, kept_rows) in stored {
+            let steps = episode.actions.len();
+            let obs_len = episode.observations.len() / steps;
+            let ids: Vec<ObsId> = episode
+                .observations
+                .chunks_exact(obs_len)
+                .map(|obs| table.counts.intern(obs))
+                .collect();
+            table.next_id = id;
+            let id = table.store(episode, ObsProfile::new(&ids), pinned, replica);
+            let stored = table.episodes.get_mut(&id).expect("just stored");
+            let cut = steps - kept_rows.min(steps);
+            stored.kept_rows -= cut;
+            table.rows -= cut;
+            if pinned {
+                table.pinned_rows -= cut;
+            }
+            table.rescore(id);
+            if !pinned && table.config.mode == RankMode::OnePerLevel {
+                let stored = &table.episodes[&id];
+                let level = (stored.episode.env_id.clone(), stored.episode.level_seed);
+                table.level_best.insert(level, id);
+            }
+        }
+        table.next_id = next_id;
+        table.batches = batches;
+        table
+    }
+
+    /// Checks the internal invariants (for tests): row totals, rank index, inverted index,
+    /// capacity.
+    pub fn check_invariants(&self) -> Result<(), String> {
+        let rows: usize = self.episodes.values().map(|s| s.kept_rows).sum();
+        if rows != self.rows {
+            return Err(format!("rows {} but episodes hold {rows}", self.rows));
+        }
+        let pinned: usize = self
+            .episodes
+            .values()
+            .filter(|s| s.pinned)
+            .map(|s| s.kept_rows)
+            .sum();
+        if pinned != self.pinned_rows {
+            return Err(format!("pinned rows {} but {pinned}", self.pinned_rows));
+        }
+        if self.config.mode != RankMode::OnePerLevel && self.rows > self.config.capacity {
+            return Err(format!(
+                "{} rows over capacity {}",
+                self.rows, self.config.capacity
+            ));
+        }
+        let unpinned = self.episodes.values().filter(|s| !s.pinned).count();
+        if unpinned != self.rank.len() {
+            return Err(format!(
+                "{unpinned} unpinned but {} ranked",
+                self.rank.len()
+            ));
+        }
+        for (&id, stored) in &self.episodes {
+            if !stored.pinned && !self.rank.contains(&self.key(id, stored)) {
+                return Err(format!("episode {id} ranked under a stale key"));
+            }
+            let exact = score::global(&stored.profile, &self.counts);
+            if exact != stored.global {
+                return Err(format!("episode {id} has a stale S_global"));
+            }
+            for &(obs, _) in &stored.profile.distinct {
+                if !self.by_obs[obs as usize].contains(&id) {
+                    return Err(format!("episode {id} missing from the inverted index"));
+                }
+            }
+        }
+        Ok(())
+    }
+}

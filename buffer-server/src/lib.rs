@@ -1,0 +1,22 @@
+//! headstart's buffer server (ARCHITECTURE.md, "The cycle"): the rendezvous of actors and
+//! learner. Three tables behind one tonic service:
+//!
+//! - `rollouts` ([`rollouts`]): on-policy chunks by policy version, sync or async;
+//! - `demos` ([`demos`], [`store`]): RAPID-ranked (s,a) rows with the global visit counts,
+//!   durable (write-ahead log + atomic snapshots, [`persist`]);
+//! - `weights` ([`weights`]): the latest policy, streamed to every actor.
+//!
+//! [`server::run`] serves them over gRPC (plus health and reflection) and, optionally,
+//! takes bulk uplinks over shared memory ([`shm`]).
+
+pub mod auth;
+pub mod config;
+pub mod demos;
+pub mod persist;
+pub mod rollouts;
+pub mod server;
+pub mod service;
+pub mod shm;
+pub mod store;
+pub mod validate;
+pub mod weights;

@@ -1,0 +1,166 @@
+//! Startup and shutdown, mini-redis style: one service, one CancellationToken that the
+//! gRPC server, the long-lived WatchWeights streams, the shm uplink and the snapshot timer
+//! all watch. Shutdown writes a final snapshot.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use headstart_proto::v1::buffer_server_server::BufferServerServer;
+use headstart_proto::{FILE_DESCRIPTOR_SET, MAX_MESSAGE_BYTES};
+use tokio::net::TcpListener;
+use tokio_stream::wrappers::TcpListenerStream;
+use tokio_util::sync::CancellationToken;
+use tonic::service::interceptor::InterceptedService;
+
+use crate::config::ServerConfig;
+use crate::persist::PersistError;
+use crate::service::{BufferService, Shared};
+use crate::store::{DemoStore, Recovery};
+use crate::validate::Validator;
+
+/// What `run` needs besides the listener.
+#[derive(Debug, Clone)]
+pub struct ServerOptions {
+    pub data_dir: PathBuf,
+    pub config: ServerConfig,
+    /// Bind `shm://NAME` for the bulk uplink.
+    pub shm: Option<String>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServerError {
+    #[error(transparent)]
+    Persist(#[from] PersistError),
+    #[error("shm uplink: {0}")]
+    Shm(#[from] headstart_transport::TransportError),
+    #[error("gRPC server: {0}")]
+    Transport(#[from] tonic::transport::Error),
+    #[error("reflection: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
+    #[error("startup task failed: {0}")]
+    Join(#[from] tokio::task::JoinError),
+}
+
+/// A server that has restored its state and is ready to serve.
+pub struct Ready {
+    pub shared: Arc<Shared>,
+    pub recovery: Recovery,
+    shm: Option<headstart_transport::AnySubscriber>,
+}
+
+/// Opens the data directory (snapshot + log replay) and binds the shm uplink.
+pub async fn prepare(
+    options: &ServerOptions,
+    shutdown: CancellationToken,
+) -> Result<Ready, ServerError> {
+    let dir = options.data_dir.clone();
+    let config = options.config.clone();
+    let (store, recovery) = tokio::task::spawn_blocking(move || {
+        DemoStore::open(
+            &dir,
+            config.demos.clone(),
+            Validator::new(config.validation.clone()),
+        )
+    })
+    .await??;
+    let shared = Arc::new(Shared::new(options.config.clone(), store, shutdown));
+    let shm = match &options.shm {
+        Some(name) => Some(crate::shm::bind(name).await?),
+        None => None,
+    };
+    Ok(Ready {
+        shared,
+        recovery,
+        shm,
+    })
+}
+
+/// Serves on `listener` until `shutdown` is cancelled, then writes a final snapshot.
+pub async fn serve(ready: Ready, listener: TcpListener) -> Result<(), ServerError> {
+    let Ready { shared, shm, .. } = ready;
+    let shutdown = shared.shutdown.clone();
+    let mut tasks = tokio::task::JoinSet::new();
+    if let Some(subscriber) = shm {
+        tasks.spawn(crate::shm::ingest(
+            subscriber,
+            Arc::clone(&shared),
+            shutdown.clone(),
+        ));
+    }
+    if shared.config.snapshot_interval_s > 0 {
+        let every = Duration::from_secs(shared.config.snapshot_interval_s);
+        tasks.spawn(periodic_snapshots(
+            Arc::clone(&shared),
+            every,
+            shutdown.clone(),
+        ));
+    }
+
+    let (reporter, health) = tonic_health::server::health_reporter();
+    reporter
+        .set_serving::<InterceptedService<BufferServerServer<BufferService>, crate::auth::Interceptor>>()
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    let service = BufferServerServer::new(BufferService::new(Arc::clone(&shared)))
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES);
+    let service = InterceptedService::new(
+        service,
+        crate::auth::interceptor(shared.config.auth_token.clone()),
+    );
+    let served = tonic::transport::Server::builder()
+        .add_service(health)
+        .add_service(reflection)
+        .add_service(service)
+        .serve_with_incoming_shutdown(
+            TcpListenerStream::new(listener),
+            shutdown.clone().cancelled_owned(),
+        )
+        .await;
+    shutdown.cancel();
+    while tasks.join_next().await.is_some() {}
+    let final_snapshot = {
+        let shared = Arc::clone(&shared);
+        tokio::task::spawn_blocking(move || shared.store.snapshot()).await?
+    };
+    served?;
+    let (path, bytes) = final_snapshot?;
+    tracing::info!(path = %path.display(), bytes, "final snapshot written");
+    Ok(())
+}
+
+async fn periodic_snapshots(shared: Arc<Shared>, every: Duration, shutdown: CancellationToken) {
+    let mut ticks = tokio::time::interval(every);
+    ticks.tick().await;
+    loop {
+        tokio::select! {
+            _ = ticks.tick() => {}
+            _ = shutdown.cancelled() => return,
+        }
+        let shared = Arc::clone(&shared);
+        let result = tokio::task::spawn_blocking(move || {
+            shared
+                .store
+                .dirty()
+                .then(|| shared.store.snapshot())
+                .transpose()
+        })
+        .await;
+        match result {
+            Ok(Ok(_)) => {}
+            Ok(Err(error)) => tracing::error!(%error, "periodic snapshot failed"),
+            Err(error) => tracing::error!(%error, "periodic snapshot task failed"),
+        }
+    }
+}
+
+/// Serves Prometheus metrics on `addr` (`/metrics`); call inside a tokio runtime.
+pub fn install_metrics(addr: SocketAddr) -> Result<(), metrics_exporter_prometheus::BuildError> {
+    metrics_exporter_prometheus::PrometheusBuilder::new()
+        .with_http_listener(addr)
+        .install()
+}

@@ -1,0 +1,381 @@
+//! The `headstart.v1.BufferServer` gRPC service over the shared tables.
+
+use std::collections::{HashMap, VecDeque};
+use std::pin::Pin;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use futures::Stream;
+use headstart_proto::v1::buffer_server_server::BufferServer;
+use headstart_proto::v1::{
+    DemoBatch, Episode, EpisodeBatch, ExportDemosRequest, Heartbeat, HeartbeatAck,
+    NextRolloutRequest, ObsDtype, ObsSpec, PublishAck, RolloutBatch, RolloutChunk,
+    SampleDemosRequest, SnapshotReply, SnapshotRequest, StatsReply, StatsRequest, SubmitAck,
+    WatchWeightsRequest, WeightsChunk,
+};
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+use tokio_util::sync::CancellationToken;
+use tonic::{Request, Response, Status, Streaming};
+
+use crate::auth;
+use crate::config::ServerConfig;
+use crate::demos::{DemoTable, Origin, TableError};
+use crate::rollouts::RolloutQueue;
+use crate::store::{DemoStore, SubmitError};
+use crate::validate::ValidationError;
+use crate::weights::{self, Assembler, WeightsTable};
+
+/// Largest BC batch one SampleDemos call may ask for.
+pub const MAX_SAMPLE_BATCH: u32 = 1 << 20;
+
+/// Everything the handlers share.
+#[derive(Debug)]
+pub struct Shared {
+    pub config: ServerConfig,
+    pub store: DemoStore,
+    pub rollouts: RolloutQueue,
+    pub weights: WeightsTable,
+    actors: Mutex<HashMap<u32, (Instant, u64)>>,
+    online_returns: Mutex<VecDeque<f64>>,
+    pub shutdown: CancellationToken,
+}
+
+impl Shared {
+    pub fn new(config: ServerConfig, store: DemoStore, shutdown: CancellationToken) -> Self {
+        Self {
+            rollouts: RolloutQueue::new(config.rollouts.clone()),
+            config,
+            store,
+            weights: WeightsTable::default(),
+            actors: Mutex::new(HashMap::new()),
+            online_returns: Mutex::new(VecDeque::with_capacity(100)),
+            shutdown,
+        }
+    }
+
+    /// Applies finished online episodes (gRPC SubmitEpisodes and the shm uplink).
+    pub async fn submit_episodes(
+        self: &Arc<Self>,
+        batch: EpisodeBatch,
+    ) -> Result<SubmitAck, Status> {
+        let returns: Vec<f64> = batch
+            .episodes
+            .iter()
+            .map(|e| e.rewards.iter().map(|&r| f64::from(r)).sum())
+            .collect();
+        let ack = self.submit(batch.episodes, Origin::Online).await?;
+        let mut recent = self.online_returns.lock().expect("returns lock");
+        for r in returns {
+            if recent.len() == 100 {
+                recent.pop_front();
+            }
+            recent.push_back(r);
+        }
+        Ok(ack)
+    }
+
+    async fn submit(
+        self: &Arc<Self>,
+        episodes: Vec<Episode>,
+        origin: Origin,
+    ) -> Result<SubmitAck, Status> {
+        let shared = Arc::clone(self);
+        let outcome = tokio::task::spawn_blocking(move || shared.store.submit(episodes, origin))
+            .await
+            .map_err(|e| Status::internal(format!("submit task failed: {e}")))?
+            .map_err(submit_status)?;
+        Ok(SubmitAck {
+            accepted: outcome.episodes,
+            rows: outcome.rows,
+        })
+    }
+
+    /// Validates and queues a rollout chunk (gRPC SubmitRollouts and the shm uplink).
+    pub fn submit_rollout(&self, chunk: RolloutChunk) -> Result<SubmitAck, Status> {
+        self.store.with_validator(|validator| {
+            let schema = validator.check_rollout(&chunk).map_err(invalid)?;
+            if let Some(schema) = schema {
+                validator.adopt(schema);
+            }
+            Ok::<_, Status>(())
+        })?;
+        let rows = u64::from(chunk.num_steps) * chunk.env_slots.len() as u64;
+        self.rollouts.push(chunk);
+        metrics::counter!("headstart_rollout_steps_total").increment(rows);
+        Ok(SubmitAck { accepted: 1, rows })
+    }
+}
+
+fn invalid(error: ValidationError) -> Status {
+    Status::invalid_argument(error.0)
+}
+
+fn submit_status(error: SubmitError) -> Status {
+    match error {
+        SubmitError::Invalid(e) => invalid(e),
+        SubmitError::Table(e) => Status::invalid_argument(e.to_string()),
+        SubmitError::Persist(e) => Status::internal(e.to_string()),
+    }
+}
+
+/// The tonic service.
+#[derive(Debug, Clone)]
+pub struct BufferService {
+    shared: Arc<Shared>,
+}
+
+impl BufferService {
+    pub fn new(shared: Arc<Shared>) -> Self {
+        Self { shared }
+    }
+}
+
+type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl BufferServer for BufferService {
+    async fn submit_episodes(
+        &self,
+        request: Request<EpisodeBatch>,
+    ) -> Result<Response<SubmitAck>, Status> {
+        auth::require(&request)?;
+        let ack = self.shared.submit_episodes(request.into_inner()).await?;
+        Ok(Response::new(ack))
+    }
+
+    async fn submit_rollouts(
+        &self,
+        request: Request<RolloutChunk>,
+    ) -> Result<Response<SubmitAck>, Status> {
+        auth::require(&request)?;
+        Ok(Response::new(
+            self.shared.submit_rollout(request.into_inner())?,
+        ))
+    }
+
+    async fn next_rollout(
+        &self,
+        request: Request<NextRolloutRequest>,
+    ) -> Result<Response<RolloutBatch>, Status> {
+        let request = request.into_inner();
+        if request.steps == 0 {
+            return Err(Status::invalid_argument("steps: must be at least 1"));
+        }
+        let timeout_ms = match request.timeout_ms {
+            0 => self.shared.config.rollouts.timeout_ms,
+            ms => u64::from(ms),
+        };
+        let batch = self
+            .shared
+            .rollouts
+            .next(
+                request.version,
+                request.steps as usize,
+                Duration::from_millis(timeout_ms),
+                &self.shared.shutdown,
+            )
+            .await;
+        Ok(Response::new(batch))
+    }
+
+    async fn submit_demos(
+        &self,
+        request: Request<Streaming<Episode>>,
+    ) -> Result<Response<SubmitAck>, Status> {
+        auth::require(&request)?;
+        let mut stream = request.into_inner();
+        // Reject early, naming the episode, without waiting for the rest of the stream;
+        // the store re-checks the whole call under its writer lock before applying it.
+        let validator = self.shared.store.validator();
+        let mut candidate = None;
+        let mut episodes = Vec::new();
+        let mut bytes = 0;
+        while let Some(episode) = stream.message().await? {
+            validator
+                .check_episode(episodes.len(), &episode, &mut candidate)
+                .map_err(invalid)?;
+            bytes += episode.observations.len();
+            validator
+                .check_call_size(episodes.len() + 1, bytes)
+                .map_err(invalid)?;
+            episodes.push(episode);
+        }
+        let ack = self.shared.submit(episodes, Origin::Offline).await?;
+        Ok(Response::new(ack))
+    }
+
+    async fn sample_demos(
+        &self,
+        request: Request<SampleDemosRequest>,
+    ) -> Result<Response<DemoBatch>, Status> {
+        let request = request.into_inner();
+        if request.batch_size == 0 || request.batch_size > MAX_SAMPLE_BATCH {
+            return Err(Status::invalid_argument(format!(
+                "batch_size: {} is not in 1..={MAX_SAMPLE_BATCH}",
+                request.batch_size
+            )));
+        }
+        let (observations, actions) = self
+            .shared
+            .store
+            .with_table(|table| table.sample(request.batch_size as usize, request.seed))
+            .map_err(|e| match e {
+                TableError::Empty => Status::failed_precondition("the demos table is empty"),
+                other => Status::internal(other.to_string()),
+            })?;
+        metrics::counter!("headstart_demos_sampled_rows_total").increment(actions.len() as u64);
+        let shape = self
+            .shared
+            .store
+            .validator()
+            .schema()
+            .map(|s| s.obs_shape.clone())
+            .unwrap_or_default();
+        Ok(Response::new(DemoBatch {
+            obs_spec: Some(ObsSpec {
+                shape,
+                dtype: ObsDtype::U8 as i32,
+            }),
+            observations: observations.into(),
+            actions: actions.into(),
+        }))
+    }
+
+    async fn publish_weights(
+        &self,
+        request: Request<Streaming<WeightsChunk>>,
+    ) -> Result<Response<PublishAck>, Status> {
+        auth::require(&request)?;
+        let mut stream = request.into_inner();
+        let mut assembler = Assembler::default();
+        while let Some(chunk) = stream.message().await? {
+            assembler.push(chunk).map_err(invalid)?;
+        }
+        let weights = assembler.finish().map_err(invalid)?;
+        let version = self.shared.weights.publish(weights).map_err(invalid)?;
+        Ok(Response::new(PublishAck { version }))
+    }
+
+    type WatchWeightsStream = BoxStream<WeightsChunk>;
+
+    async fn watch_weights(
+        &self,
+        request: Request<WatchWeightsRequest>,
+    ) -> Result<Response<Self::WatchWeightsStream>, Status> {
+        let after = request.into_inner().after_version;
+        let mut latest = self.shared.weights.subscribe();
+        let shutdown = self.shared.shutdown.clone();
+        let (tx, rx) = mpsc::channel(4);
+        tokio::spawn(async move {
+            // `after_version == 0` asks for whatever is served now, version 0 included.
+            let mut sent: Option<u64> = (after > 0).then_some(after);
+            loop {
+                let current = latest.borrow_and_update().clone();
+                if let Some(weights) = current
+                    && sent.is_none_or(|v| weights.version > v)
+                {
+                    for chunk in weights::to_chunks(&weights) {
+                        if tx.send(Ok(chunk)).await.is_err() {
+                            return; // the actor went away
+                        }
+                    }
+                    sent = Some(weights.version);
+                }
+                tokio::select! {
+                    changed = latest.changed() => if changed.is_err() { return },
+                    _ = shutdown.cancelled() => return,
+                    _ = tx.closed() => return,
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    async fn stats(&self, _request: Request<StatsRequest>) -> Result<Response<StatsReply>, Status> {
+        let demos = self.shared.store.stats();
+        let (queued, dropped) = self.shared.rollouts.counts();
+        let timeout = Duration::from_secs(self.shared.config.heartbeat_timeout_s);
+        let (alive, frames) = {
+            let actors = self.shared.actors.lock().expect("actors lock");
+            let alive = actors
+                .values()
+                .filter(|(at, _)| at.elapsed() <= timeout)
+                .count();
+            (alive as u32, actors.values().map(|&(_, f)| f).sum())
+        };
+        let return_mean100 = {
+            let recent = self.shared.online_returns.lock().expect("returns lock");
+            if recent.is_empty() {
+                0.0
+            } else {
+                recent.iter().sum::<f64>() / recent.len() as f64
+            }
+        };
+        Ok(Response::new(StatsReply {
+            demo_episodes: demos.episodes,
+            demo_rows: demos.rows,
+            demo_levels: demos.levels,
+            demo_mean_return: demos.mean_return,
+            demo_mean_length: demos.mean_length,
+            rollout_chunks_queued: queued,
+            rollout_chunks_dropped: dropped,
+            weights_version: self.shared.weights.version(),
+            frames,
+            actors_alive: alive,
+            return_mean100,
+            distinct_observations: demos.distinct_observations,
+        }))
+    }
+
+    async fn snapshot(
+        &self,
+        request: Request<SnapshotRequest>,
+    ) -> Result<Response<SnapshotReply>, Status> {
+        auth::require(&request)?;
+        let shared = Arc::clone(&self.shared);
+        let (path, bytes) = tokio::task::spawn_blocking(move || shared.store.snapshot())
+            .await
+            .map_err(|e| Status::internal(format!("snapshot task failed: {e}")))?
+            .map_err(|e| Status::internal(e.to_string()))?;
+        Ok(Response::new(SnapshotReply {
+            path: path.display().to_string(),
+            bytes,
+        }))
+    }
+
+    type ExportDemosStream = BoxStream<Episode>;
+
+    async fn export_demos(
+        &self,
+        request: Request<ExportDemosRequest>,
+    ) -> Result<Response<Self::ExportDemosStream>, Status> {
+        let max = match request.into_inner().max_episodes {
+            0 => usize::MAX,
+            n => n as usize,
+        };
+        let episodes: Vec<Result<Episode, Status>> = self.shared.store.with_table(|table| {
+            table
+                .episodes()
+                .take(max)
+                .map(|(_, s)| Ok(DemoTable::export(s)))
+                .collect()
+        });
+        Ok(Response::new(Box::pin(tokio_stream::iter(episodes))))
+    }
+
+    async fn heartbeat(
+        &self,
+        request: Request<Heartbeat>,
+    ) -> Result<Response<HeartbeatAck>, Status> {
+        let beat = request.into_inner();
+        self.shared
+            .actors
+            .lock()
+            .expect("actors lock")
+            .insert(beat.actor_id, (Instant::now(), beat.frames));
+        Ok(Response::new(HeartbeatAck {
+            weights_version: self.shared.weights.version(),
+        }))
+    }
+}
