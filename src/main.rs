@@ -27,6 +27,8 @@ enum Command {
     /// Benchmarks that print one JSON line each.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
+    /// The buffer server: rollout queue, RAPID-ranked demos table, weights broadcast.
+    BufferServer(cmd::buffer_server::BufferServerArgs),
     /// Demonstration datasets: generate, import-npy, verify, stats, export.
     #[command(subcommand)]
     Demos(cmd::demos::DemosCommand),
@@ -42,6 +44,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Bench(command) => cmd::bench::run(command),
+        Command::BufferServer(args) => cmd::buffer_server::run(args),
         Command::Demos(command) => cmd::demos::run(command),
         Command::Env(command) => cmd::env::run(command),
         Command::Train(args) => cmd::train::run(args),

@@ -20,3 +20,4 @@ pub mod shm;
 pub mod store;
 pub mod validate;
 pub mod weights;
+pub mod client;

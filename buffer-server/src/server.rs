@@ -100,7 +100,7 @@ pub async fn serve(ready: Ready, listener: TcpListener) -> Result<(), ServerErro
 
     let (reporter, health) = tonic_health::server::health_reporter();
     reporter
-        .set_serving::<InterceptedService<BufferServerServer<BufferService>, crate::auth::Interceptor>>()
+        .set_serving::<BufferServerServer<BufferService>>()
         .await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(FILE_DESCRIPTOR_SET)

@@ -84,3 +84,81 @@ fn bot_solves_small_test_envs() {
         solve_levels(task, RngKind::Numpy, ActionOrder::Upstream, 0..10);
     }
 }
+
+#[test]
+fn bot_plans_are_shortest_on_levels_with_a_known_optimum() {
+    // Empty-NxN: agent at (1,1) facing east, goal at (N-2,N-2): (N-3) forwards, one right
+    // turn, (N-3) forwards.
+    assert_eq!(
+        solve_levels("Empty-5x5", RngKind::Numpy, ActionOrder::Upstream, 0..1),
+        vec![5]
+    );
+    assert_eq!(
+        solve_levels("Empty-8x8", RngKind::Numpy, ActionOrder::Upstream, 0..1),
+        vec![11]
+    );
+}
+
+/// Shortest winning episode length by brute force: breadth-first over clones of the real
+/// env with all 7 actions and no pruning (feasible only on small levels).
+fn brute_force_optimum(env: &MiniGridEnv) -> Option<usize> {
+    use std::collections::{HashSet, VecDeque};
+    type Key = (
+        Vec<headstart_envs::minigrid::Cell>,
+        (usize, usize),
+        u8,
+        headstart_envs::minigrid::Cell,
+    );
+    let key = |e: &MiniGridEnv| -> Key {
+        (
+            e.grid().cells().to_vec(),
+            e.agent_pos(),
+            e.agent_dir(),
+            e.carrying(),
+        )
+    };
+    let mut seen: HashSet<Key> = HashSet::from([key(env)]);
+    let mut frontier = VecDeque::from([(env.clone(), 0usize)]);
+    while let Some((state, depth)) = frontier.pop_front() {
+        for action in 0..7u8 {
+            let mut next = state.clone();
+            let outcome = next.step(action).unwrap();
+            if outcome.reward > 0.0 {
+                return Some(depth + 1);
+            }
+            if !(outcome.terminated || outcome.truncated) && seen.insert(key(&next)) {
+                frontier.push_back((next, depth + 1));
+            }
+        }
+    }
+    None
+}
+
+#[test]
+fn bot_pruning_keeps_plans_optimal() {
+    for (task_id, seeds) in [
+        ("DoorKey-5x5", 0..6u64),
+        ("ObstructedMaze-1Dl", 0..3),
+        ("KeyCorridorS3R1", 0..3),
+        ("O1Dlhb", 0..5),
+        ("O2Dlh", 0..3),
+        ("MN7S8", 0..2),
+    ] {
+        let task = Task::from_id(task_id).unwrap();
+        let lengths = solve_levels(
+            task_id,
+            RngKind::Numpy,
+            ActionOrder::Upstream,
+            seeds.clone(),
+        );
+        for (seed, bot_length) in seeds.zip(lengths) {
+            let mut env = MiniGridEnv::new(task, RngKind::Numpy, ActionOrder::Upstream);
+            env.reset(seed).unwrap();
+            assert_eq!(
+                Some(bot_length),
+                brute_force_optimum(&env),
+                "{task_id} seed {seed}"
+            );
+        }
+    }
+}

@@ -117,26 +117,17 @@ impl Conv3x3 {
         }
     }
 
-    /// On CPU: im2col + one batched matmul, built from differentiable ops. candle's CPU
-    /// conv2d backward is a naive loop (IMPALA fwd+bwd at batch 256 took 18 s against
-    /// PyTorch's 0.65 s); narrow/stack/matmul have fast backward passes. Elsewhere (CUDA):
-    /// candle's own conv2d.
+    /// On CPU: im2col (a custom op with a col2im backward) + one batched matmul. candle's
+    /// CPU conv2d backward is a naive loop (IMPALA fwd+bwd at batch 256 took 18 s against
+    /// PyTorch's 0.65 s). Elsewhere (CUDA): candle's own conv2d.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor, PolicyError> {
         if !x.device().is_cpu() {
             return Ok(self.native.forward(x)?);
         }
         let (b, c, h, w) = x.dims4()?;
         let cout = self.weight.dim(0)?;
-        let padded = x.pad_with_zeros(2, 1, 1)?.pad_with_zeros(3, 1, 1)?;
-        // Slot k = dy * 3 + dx holds the input shifted by (dy - 1, dx - 1): [B, C, 9, H, W],
-        // matching the weight's [Cin, kh, kw] flattening.
-        let mut shifts = Vec::with_capacity(9);
-        for dy in 0..3 {
-            for dx in 0..3 {
-                shifts.push(padded.narrow(2, dy, h)?.narrow(3, dx, w)?);
-            }
-        }
-        let cols = Tensor::stack(&shifts, 2)?.reshape((b, c * 9, h * w))?;
+        // [B, C * 9, H * W], rows in the weight's [Cin, kh, kw] order.
+        let cols = crate::im2col::im2col_3x3(x)?;
         let weight = self.weight.reshape((cout, c * 9))?.broadcast_left(b)?;
         let out = weight.matmul(&cols)?.reshape((b, cout, h, w))?;
         Ok(out.broadcast_add(&self.bias.reshape((1, cout, 1, 1))?)?)

@@ -9,6 +9,7 @@
 //! - [`sampling`] draws actions from the categorical policy with a seeded host RNG.
 
 pub mod error;
+pub mod im2col;
 pub mod impala;
 pub mod init;
 pub mod mlp;

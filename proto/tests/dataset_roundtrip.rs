@@ -218,3 +218,13 @@ fn writer_rejects_malformed_episodes_without_writing_them() {
     writer.finish().unwrap();
     assert_eq!(DatasetReader::open(&path).unwrap().level_seeds(), &[9]);
 }
+
+#[test]
+fn create_in_missing_directory_names_the_requested_file() {
+    let path = temp_path("no_such_dir").join("out.safetensors");
+    let message = match DatasetWriter::create(&path, metadata()) {
+        Ok(_) => panic!("created a dataset in a missing directory"),
+        Err(error) => error.to_string(),
+    };
+    assert!(message.contains("no_such_dir/out.safetensors"), "{message}");
+}

@@ -203,7 +203,7 @@ def choose_action(env, rng, style):
     return Planner(env).act()
 
 
-def run_episode(env, rng, style, order, obs, seed_for_reset):
+def run_episode(env, rng, style, order, obs):
     u = env.unwrapped
     record = {
         "level": level_digest(env),
@@ -252,9 +252,9 @@ def level_record(env, task, rng_kind, seed, policy_seed):
         env._np_random = Gym021RandomState(seed)
         obs, _ = env.reset()
     styles = ["planner", "uniform"] if seed % 2 == 0 else ["uniform", "planner"]
-    episodes = [run_episode(env, rng, styles[0], order, obs, seed)]
+    episodes = [run_episode(env, rng, styles[0], order, obs)]
     obs, _ = env.reset()  # the next level of the same stream
-    episodes.append(run_episode(env, rng, styles[1], order, obs, None))
+    episodes.append(run_episode(env, rng, styles[1], order, obs))
     return {
         "task": task,
         "rng": rng_kind,

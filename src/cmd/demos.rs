@@ -30,6 +30,8 @@ pub enum DemosCommand {
     Stats(stats::StatsArgs),
     /// Write a dataset in the paper's ranking-buffer `.npy` layout.
     Export(export::ExportArgs),
+    /// Stream a dataset into a live buffer server (SubmitDemos).
+    Submit(super::demos_server::SubmitArgs),
 }
 
 pub fn run(command: DemosCommand) -> anyhow::Result<()> {
@@ -39,6 +41,7 @@ pub fn run(command: DemosCommand) -> anyhow::Result<()> {
         DemosCommand::Verify(args) => verify::run(&args),
         DemosCommand::Stats(args) => stats::run(&args),
         DemosCommand::Export(args) => export::run(&args),
+        DemosCommand::Submit(args) => super::demos_server::submit(&args),
     }
 }
 

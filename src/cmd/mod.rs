@@ -1,9 +1,12 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_buffer;
+pub mod buffer_server;
 pub mod bench_learner;
 pub mod bench_transport;
 pub mod demos;
+pub mod demos_server;
 pub mod env;
 pub mod env_procgen;
 pub mod train;

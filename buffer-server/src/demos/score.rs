@@ -22,7 +22,8 @@ pub struct ObsProfile {
 impl ObsProfile {
     pub fn new(ids: &[ObsId]) -> Self {
         let mut distinct: Vec<(ObsId, u32)> = Vec::new();
-        let mut position = std::collections::HashMap::with_capacity(ids.len());
+        let mut position: std::collections::HashMap<ObsId, usize> =
+            std::collections::HashMap::with_capacity(ids.len());
         for &id in ids {
             match position.get(&id) {
                 Some(&at) => distinct[at].1 += 1,

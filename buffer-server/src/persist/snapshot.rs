@@ -57,12 +57,9 @@ pub struct Snapshot {
     pub num_actions: u32,
 }
 
-fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> PersistError + '_ {
-    move |source| PersistError::Io {
-        what,
-        path: path.display().to_string(),
-        source,
-    }
+fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> PersistError + use<> {
+    let path = path.display().to_string();
+    move |source| PersistError::Io { what, path, source }
 }
 
 /// Writes `snapshot` atomically into `dir`; returns its path and size.

@@ -37,12 +37,9 @@ pub struct Wal {
     pending: u64,
 }
 
-fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> PersistError + '_ {
-    move |source| PersistError::Io {
-        what,
-        path: path.display().to_string(),
-        source,
-    }
+fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> PersistError + use<> {
+    let path = path.display().to_string();
+    move |source| PersistError::Io { what, path, source }
 }
 
 impl Wal {

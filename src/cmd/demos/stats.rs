@@ -11,14 +11,23 @@ use super::open_dataset;
 #[derive(Args)]
 pub struct StatsArgs {
     /// Dataset to summarise.
-    pub file: PathBuf,
+    #[arg(required_unless_present = "server", conflicts_with = "server")]
+    pub file: Option<PathBuf>,
+    /// Summarise a live buffer server's demos table instead (grpc://HOST:PORT).
+    #[arg(long)]
+    pub server: Option<String>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
 }
 
 pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
-    let reader = open_dataset(&args.file)?;
+    let file = match (&args.file, &args.server) {
+        (Some(file), _) => file,
+        (None, Some(server)) => return crate::cmd::demos_server::stats(server, args.json),
+        (None, None) => unreachable!("clap requires FILE unless --server is given"),
+    };
+    let reader = open_dataset(file)?;
     let stats = compute_stats(
         reader.episode_lengths(),
         reader.level_seeds(),
@@ -27,7 +36,7 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
     let metadata = reader.metadata();
     if args.json {
         let mut value = serde_json::to_value(&stats)?;
-        value["file"] = json!(args.file.display().to_string());
+        value["file"] = json!(file.display().to_string());
         value["env_id"] = json!(metadata.env_id);
         value["source"] = json!(metadata.source.as_str());
         println!("{value}");
@@ -35,7 +44,7 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
     }
     println!(
         "{} ({}, source {}: {})",
-        args.file.display(),
+        file.display(),
         metadata.env_id,
         metadata.source,
         metadata.source_detail

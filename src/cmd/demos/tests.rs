@@ -58,7 +58,8 @@ fn demos_generate_verify_stats_export() {
     assert!(reader.returns().iter().all(|&r| r > 0.0));
     verify(&out).unwrap();
     run(DemosCommand::Stats(StatsArgs {
-        file: out.clone(),
+        file: Some(out.clone()),
+        server: None,
         json: true,
     }))
     .unwrap();
@@ -147,7 +148,8 @@ fn demos_bad_input_exits_with_code_2() {
     let text = dir.join("not_a_dataset.safetensors");
     std::fs::write(&text, "hello").unwrap();
     let error = run(DemosCommand::Stats(StatsArgs {
-        file: text.clone(),
+        file: Some(text.clone()),
+        server: None,
         json: false,
     }))
     .unwrap_err();

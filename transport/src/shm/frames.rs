@@ -20,7 +20,7 @@ pub const FIN_ACK_BASE: usize = HELLO_BASE + MAX_PUBLISHERS;
 const MAX_EVENT_ID: usize = FIN_ACK_BASE + MAX_PUBLISHERS;
 
 /// Samples buffered per publisher at the subscriber before backpressure applies.
-const SUBSCRIBER_BUFFER: usize = 16;
+pub const SUBSCRIBER_BUFFER: usize = 16;
 /// A restarted subscriber may briefly coexist with the port of its dead predecessor.
 const MAX_SUBSCRIBERS: usize = 2;
 /// Ports of every publisher and the subscriber, each on its own node, plus headroom.

@@ -21,6 +21,8 @@ use crate::{TransportError, probe};
 
 /// How long a publisher waits for a live subscriber to answer its hello or its FIN.
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(30);
+/// Wake the subscriber at least every this many chunks (half its per-publisher buffer).
+const NOTIFY_EVERY_CHUNKS: usize = frames::SUBSCRIBER_BUFFER / 2;
 /// How often a blocked or sending publisher checks that the subscriber is still alive.
 const LIVENESS_INTERVAL: Duration = Duration::from_millis(50);
 
@@ -147,6 +149,8 @@ struct Ports {
     ready: Listener<ipc::Service>,
     subscriber_lock: PathBuf,
     last_liveness_check: Instant,
+    /// Chunks sent since the last wake notification.
+    unnotified_chunks: usize,
 }
 
 impl Worker {
@@ -172,7 +176,22 @@ impl Worker {
         };
         let _ = ready.send(Ok(()));
         let mut sent = 0u64;
-        while let Some(command) = commands.blocking_recv() {
+        loop {
+            // Wake the subscriber before going idle, so nothing sent sits unnoticed.
+            let command = match commands.try_recv() {
+                Ok(command) => command,
+                Err(mpsc::error::TryRecvError::Empty) => {
+                    if let Err(error) = self.flush_wake(&mut ports) {
+                        *self.failure.lock().unwrap() = Some(error.to_string());
+                        return;
+                    }
+                    match commands.blocking_recv() {
+                        Some(command) => command,
+                        None => return,
+                    }
+                }
+                Err(mpsc::error::TryRecvError::Disconnected) => return,
+            };
             let outcome = match command {
                 Command::Send(payload) => self
                     .send_message(&mut ports, sent, &payload)
@@ -223,6 +242,7 @@ impl Worker {
             ready,
             subscriber_lock,
             last_liveness_check: Instant::now(),
+            unnotified_chunks: 0,
         })
     }
 
@@ -292,7 +312,6 @@ impl Worker {
                 piece,
             )?;
         }
-        notify(&ports.wake, WAKE_DATA)?;
         // A dead subscriber with room left in its buffer would swallow messages silently.
         if ports.last_liveness_check.elapsed() > LIVENESS_INTERVAL {
             ports.last_liveness_check = Instant::now();
@@ -305,14 +324,14 @@ impl Worker {
 
     fn finish(&self, ports: &mut Ports, sent: u64) -> Result<u64, TransportError> {
         self.send_chunk(ports, self.header(0, 0, sent, 0), &[])?;
-        notify(&ports.wake, WAKE_DATA)?;
+        self.flush_wake(ports)?;
         self.await_answer(ports, FIN_ACK_BASE + self.slot, false, "FIN")?;
         Ok(sent)
     }
 
     fn send_chunk(
         &self,
-        ports: &Ports,
+        ports: &mut Ports,
         header: FrameHeader,
         piece: &[u8],
     ) -> Result<(), TransportError> {
@@ -325,6 +344,22 @@ impl Worker {
         sample
             .send()
             .map_err(|e| self.gone(format!("send failed: {e:?}")))?;
+        // One notification per few chunks instead of per message: a notify is a syscall,
+        // and the subscriber drains everything each time it wakes. Notifying before half
+        // its buffer is used guarantees it is awake before we could block on a full buffer.
+        ports.unnotified_chunks += 1;
+        if ports.unnotified_chunks >= NOTIFY_EVERY_CHUNKS {
+            self.flush_wake(ports)?;
+        }
+        Ok(())
+    }
+
+    /// Notifies the subscriber if anything was sent since the last notification.
+    fn flush_wake(&self, ports: &mut Ports) -> Result<(), TransportError> {
+        if ports.unnotified_chunks > 0 {
+            ports.unnotified_chunks = 0;
+            notify(&ports.wake, WAKE_DATA)?;
+        }
         Ok(())
     }
 

@@ -142,16 +142,16 @@ fn place_room<R: IntegerSource>(
     if rooms_left == 1 {
         return true;
     }
-    for _ in 0..EXIT_ATTEMPTS {
-        // sorted({0,1,2,3} - {entry_wall})
-        let mut walls = [0usize; 3];
-        let mut count = 0;
-        for wall in 0..4 {
-            if wall != entry_wall {
-                walls[count] = wall;
-                count += 1;
-            }
+    // sorted({0,1,2,3} - {entry_wall})
+    let mut walls = [0usize; 3];
+    let mut count = 0;
+    for wall in 0..4 {
+        if wall != entry_wall {
+            walls[count] = wall;
+            count += 1;
         }
+    }
+    for _ in 0..EXIT_ATTEMPTS {
         let exit_wall = walls[rng.integers(0, 3) as usize];
         let exit = match exit_wall {
             0 => (top_x + size_x - 1, top_y + rng.integers(1, size_y - 1)),

@@ -1,0 +1,108 @@
+//! `headstart buffer-server`: the rendezvous of actors and learner (buffer-server crate).
+//!
+//! Prints one JSON line `{"event":"ready","address":"127.0.0.1:PORT",...}` on stdout once
+//! it serves (so `--listen 127.0.0.1:0` works for tests), and `{"event":"stopped"}` after
+//! a clean shutdown (SIGINT/SIGTERM), which writes a final snapshot.
+
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use headstart_buffer_server::config::ServerConfig;
+use headstart_buffer_server::server::{self, ServerOptions};
+use serde_json::json;
+use tokio_util::sync::CancellationToken;
+
+use super::bad_input;
+
+#[derive(Args)]
+pub struct BufferServerArgs {
+    /// gRPC address to serve on (`grpc://` prefix optional); only loopback unless told otherwise.
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    pub listen: String,
+    /// Also take bulk uplinks (episodes, rollout chunks) over shared memory as `shm://NAME`.
+    #[arg(long)]
+    pub shm: Option<String>,
+    /// Where the demos table lives (write-ahead log + snapshots).
+    #[arg(long)]
+    pub data_dir: PathBuf,
+    /// TOML config (demos/rollouts/validation sections; see buffer-server/src/config.rs).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Serve Prometheus metrics on this address (`/metrics`).
+    #[arg(long)]
+    pub metrics: Option<SocketAddr>,
+    /// Bearer token required on write RPCs (overrides `auth_token` of the config).
+    #[arg(long, env = "HEADSTART_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+}
+
+pub fn run(args: BufferServerArgs) -> anyhow::Result<()> {
+    let mut config = match &args.config {
+        Some(path) => ServerConfig::load(path).map_err(|e| bad_input(e.to_string()))?,
+        None => ServerConfig::default(),
+    };
+    if args.token.is_some() {
+        config.auth_token = args.token.clone();
+    }
+    let listen = args.listen.strip_prefix("grpc://").unwrap_or(&args.listen);
+    let listen: SocketAddr = listen
+        .parse()
+        .map_err(|_| bad_input(format!("--listen {:?}: expected HOST:PORT", args.listen)))?;
+    if let Some(name) = &args.shm
+        && (name.is_empty() || name.contains('/'))
+    {
+        return Err(bad_input(format!("--shm {name:?}: expected a plain name")));
+    }
+    let runtime = tokio::runtime::Runtime::new().context("starting the tokio runtime")?;
+    runtime.block_on(serve(args, config, listen))
+}
+
+async fn serve(args: BufferServerArgs, config: ServerConfig, listen: SocketAddr) -> anyhow::Result<()> {
+    if let Some(addr) = args.metrics {
+        server::install_metrics(addr).context("starting the metrics endpoint")?;
+    }
+    let shutdown = CancellationToken::new();
+    let options = ServerOptions {
+        data_dir: args.data_dir.clone(),
+        config,
+        shm: args.shm.clone(),
+    };
+    let ready = server::prepare(&options, shutdown.clone())
+        .await
+        .context("restoring the buffer server's state")?;
+    let listener = tokio::net::TcpListener::bind(listen)
+        .await
+        .with_context(|| format!("binding {listen}"))?;
+    let address = listener.local_addr()?;
+    println!(
+        "{}",
+        json!({
+            "event": "ready",
+            "address": address.to_string(),
+            "grpc": format!("grpc://{address}"),
+            "shm": args.shm.as_ref().map(|n| format!("shm://{n}")),
+            "data_dir": args.data_dir.display().to_string(),
+            "restored_episodes": ready.recovery.snapshot_episodes,
+            "replayed_records": ready.recovery.replayed_records,
+        })
+    );
+    std::io::stdout().flush()?;
+    tokio::spawn(cancel_on_signal(shutdown));
+    server::serve(ready, listener).await?;
+    println!("{}", json!({"event": "stopped"}));
+    Ok(())
+}
+
+async fn cancel_on_signal(shutdown: CancellationToken) {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .expect("installing the SIGTERM handler");
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+        _ = shutdown.cancelled() => {}
+    }
+    shutdown.cancel();
+}
