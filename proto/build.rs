@@ -14,6 +14,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     tonic_prost_build::configure()
         // Observation, action and weight blobs become `bytes::Bytes`: no copy when framing.
         .bytes(".headstart.v1")
+        // A rollout chunk is far larger than the other `BulkMessage` variant: box it.
+        .boxed(".headstart.v1.BulkMessage.kind.rollout")
         .compile_fds(descriptors)?;
     // protox does not tell cargo what it read; say it ourselves.
     println!("cargo:rerun-if-changed=headstart.proto");

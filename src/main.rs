@@ -6,6 +6,7 @@
 //! everything else exits with code 1.
 
 mod cmd;
+mod config;
 
 use std::process::ExitCode;
 
@@ -24,11 +25,15 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// An actor: steps envs with the latest weights, streams rollouts and episodes (or evaluates).
+    Actor(cmd::actor::ActorArgs),
     /// Benchmarks that print one JSON line each.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
     /// The buffer server: rollout queue, RAPID-ranked demos table, weights broadcast.
     BufferServer(cmd::buffer_server::BufferServerArgs),
+    /// Check run configs (`configs/*.toml`) and print them resolved, one JSON line each.
+    CheckConfig(cmd::check_config::CheckConfigArgs),
     /// Demonstration datasets: generate, import-npy, verify, stats, export.
     #[command(subcommand)]
     Demos(cmd::demos::DemosCommand),
@@ -43,8 +48,10 @@ fn main() -> ExitCode {
     init_tracing();
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Actor(args) => cmd::actor::run(args),
         Command::Bench(command) => cmd::bench::run(command),
         Command::BufferServer(args) => cmd::buffer_server::run(args),
+        Command::CheckConfig(args) => cmd::check_config::run(args),
         Command::Demos(command) => cmd::demos::run(command),
         Command::Env(command) => cmd::env::run(command),
         Command::Train(args) => cmd::train::run(args),

@@ -79,25 +79,28 @@ fn assert_clean(done: &Value) {
     assert_eq!(done["errors"].as_array().unwrap().len(), 0, "{done}");
 }
 
-fn many_publishers_lose_nothing(kind: Kind) {
-    // 8 publishers x 12,500 = 100,000 messages of 1 B .. 4 MiB, every byte checked.
-    let (publishers, per) = (8, 12_500u64);
-    let (sub, bound) = subscriber(
-        &address(kind, "many"),
-        &[
-            "--verify",
-            "--seed",
-            "11",
-            "--total",
-            &(publishers * per).to_string(),
-        ],
-    );
+/// `publishers` processes each send `per` messages (drawn from `sizes`) to one subscriber
+/// that checks every byte; nothing may be lost, reordered or left unconfirmed.
+fn fan_in(
+    kind: Kind,
+    test: &str,
+    publishers: u64,
+    per: u64,
+    sizes: &str,
+    subscriber_extra: &[&str],
+) {
+    let (total, per_text) = ((publishers * per).to_string(), per.to_string());
+    let mut args = vec![
+        "--verify", "--seed", "11", "--sizes", sizes, "--total", &total,
+    ];
+    args.extend_from_slice(subscriber_extra);
+    let (sub, bound) = subscriber(&address(kind, test), &args);
     let pubs: Vec<_> = (0..publishers)
         .map(|i| {
             publisher(
                 &bound,
                 &format!("p{i}"),
-                &["--seed", "11", "--messages", &per.to_string()],
+                &["--seed", "11", "--sizes", sizes, "--messages", &per_text],
             )
         })
         .collect();
@@ -107,73 +110,26 @@ fn many_publishers_lose_nothing(kind: Kind) {
     for (i, p) in pubs.into_iter().enumerate() {
         let report = finish(p);
         assert_eq!(report["confirmed"], per, "{report}");
-        assert_eq!(sessions_of(&done, &format!("p{i}")), vec![per]);
+        assert_eq!(sessions_of(&done, &format!("p{i}")), vec![per], "{done}");
     }
 }
 
+fn many_publishers_lose_nothing(kind: Kind) {
+    // 8 publishers x 12,500 = 100,000 messages of 1 B .. 4 MiB.
+    fan_in(kind, "many", 8, 12_500, "mixed", &[]);
+}
+
 fn sixty_four_publishers(kind: Kind) {
-    let (publishers, per) = (64, 100u64);
-    let (sub, bound) = subscriber(
-        &address(kind, "sixtyfour"),
-        &[
-            "--verify",
-            "--sizes",
-            "fixed:1024",
-            "--total",
-            &(publishers * per).to_string(),
-        ],
-    );
-    let pubs: Vec<_> = (0..publishers)
-        .map(|i| {
-            publisher(
-                &bound,
-                &format!("a{i}"),
-                &["--sizes", "fixed:1024", "--messages", &per.to_string()],
-            )
-        })
-        .collect();
-    let done = finish(sub);
-    assert_clean(&done);
-    assert_eq!(done["received"], publishers * per, "{done}");
-    for p in pubs {
-        assert_eq!(finish(p)["confirmed"], per);
-    }
+    fan_in(kind, "sixtyfour", 64, 100, "fixed:1024", &[]);
 }
 
 fn slow_consumer_gets_backpressure_not_loss(kind: Kind) {
     // The consumer takes 2 ms per message; the publishers could send 100x faster. Lossy
     // delivery (iceoryx2's default) would drop most of these.
-    let (publishers, per) = (2, 300u64);
-    let (sub, bound) = subscriber(
-        &address(kind, "slow"),
-        &[
-            "--verify",
-            "--sizes",
-            "fixed:65536",
-            "--delay-us",
-            "2000",
-            "--total",
-            &(publishers * per).to_string(),
-        ],
-    );
     let started = Instant::now();
-    let pubs: Vec<_> = (0..publishers)
-        .map(|i| {
-            publisher(
-                &bound,
-                &format!("s{i}"),
-                &["--sizes", "fixed:65536", "--messages", &per.to_string()],
-            )
-        })
-        .collect();
-    let done = finish(sub);
-    assert_clean(&done);
-    assert_eq!(done["received"], publishers * per);
-    for p in pubs {
-        assert_eq!(finish(p)["confirmed"], per);
-    }
+    fan_in(kind, "slow", 2, 300, "fixed:65536", &["--delay-us", "2000"]);
     // Sleeping 2 ms per message bounds the run from below whatever the machine's speed.
-    assert!(started.elapsed() >= Duration::from_millis(2 * publishers * per));
+    assert!(started.elapsed() >= Duration::from_millis(2 * 2 * 300));
 }
 
 fn killed_publisher_and_its_restart(kind: Kind) {

@@ -15,9 +15,14 @@ pub type Client = BufferServerClient<InterceptedService<Channel, TokenIntercepto
 pub struct TokenInterceptor(Option<AsciiMetadataValue>);
 
 impl tonic::service::Interceptor for TokenInterceptor {
-    fn call(&mut self, mut request: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::Status> {
+    fn call(
+        &mut self,
+        mut request: tonic::Request<()>,
+    ) -> Result<tonic::Request<()>, tonic::Status> {
         if let Some(value) = &self.0 {
-            request.metadata_mut().insert("authorization", value.clone());
+            request
+                .metadata_mut()
+                .insert("authorization", value.clone());
         }
         Ok(request)
     }
@@ -51,7 +56,8 @@ pub fn endpoint_uri(address: &str) -> Result<String, ClientError> {
 /// Connects to `address`.
 pub async fn connect(address: &str, token: Option<&str>) -> Result<Client, ClientError> {
     let uri = endpoint_uri(address)?;
-    let endpoint = Endpoint::from_shared(uri).map_err(|_| ClientError::Address(address.to_owned()))?;
+    let endpoint =
+        Endpoint::from_shared(uri).map_err(|_| ClientError::Address(address.to_owned()))?;
     let channel = endpoint
         .connect()
         .await
@@ -66,7 +72,9 @@ pub async fn connect(address: &str, token: Option<&str>) -> Result<Client, Clien
                 .map_err(|e| ClientError::Token(e.to_string()))
         })
         .transpose()?;
-    Ok(BufferServerClient::with_interceptor(channel, TokenInterceptor(token))
-        .max_decoding_message_size(MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(MAX_MESSAGE_BYTES))
+    Ok(
+        BufferServerClient::with_interceptor(channel, TokenInterceptor(token))
+            .max_decoding_message_size(MAX_MESSAGE_BYTES)
+            .max_encoding_message_size(MAX_MESSAGE_BYTES),
+    )
 }

@@ -10,6 +10,7 @@
 //! takes bulk uplinks over shared memory ([`shm`]).
 
 pub mod auth;
+pub mod client;
 pub mod config;
 pub mod demos;
 pub mod persist;
@@ -20,4 +21,3 @@ pub mod shm;
 pub mod store;
 pub mod validate;
 pub mod weights;
-pub mod client;

@@ -2,6 +2,7 @@
 
 use std::collections::{HashMap, VecDeque};
 use std::pin::Pin;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -38,6 +39,8 @@ pub struct Shared {
     pub weights: WeightsTable,
     actors: Mutex<HashMap<u32, (Instant, u64)>>,
     online_returns: Mutex<VecDeque<f64>>,
+    /// Episodes accepted since start (any path), for benchmarks and logs.
+    pub accepted_episodes: AtomicU64,
     pub shutdown: CancellationToken,
 }
 
@@ -50,6 +53,7 @@ impl Shared {
             weights: WeightsTable::default(),
             actors: Mutex::new(HashMap::new()),
             online_returns: Mutex::new(VecDeque::with_capacity(100)),
+            accepted_episodes: AtomicU64::new(0),
             shutdown,
         }
     }
@@ -85,6 +89,8 @@ impl Shared {
             .await
             .map_err(|e| Status::internal(format!("submit task failed: {e}")))?
             .map_err(submit_status)?;
+        self.accepted_episodes
+            .fetch_add(outcome.episodes, Ordering::Relaxed);
         Ok(SubmitAck {
             accepted: outcome.episodes,
             rows: outcome.rows,

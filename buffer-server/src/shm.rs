@@ -41,7 +41,7 @@ pub async fn ingest(
             }) => shared.submit_episodes(batch).await.map(|_| ()),
             Ok(BulkMessage {
                 kind: Some(Kind::Rollout(chunk)),
-            }) => shared.submit_rollout(chunk).map(|_| ()),
+            }) => shared.submit_rollout(*chunk).map(|_| ()),
         };
         if let Err(status) = result {
             metrics::counter!("headstart_shm_rejected_total").increment(1);

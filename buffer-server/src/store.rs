@@ -117,9 +117,12 @@ impl DemoStore {
             let schema = validator
                 .check_episodes(&batch.episodes)
                 .map_err(|e| corrupt(format!("record {}: {e}", record.seq)))?;
-            table
-                .check(&batch.episodes, origin)
-                .map_err(|e| corrupt(format!("record {}: {e}", record.seq)))?;
+            table.check(&batch.episodes, origin).map_err(|e| {
+                corrupt(format!(
+                    "record {} no longer fits the configured table: {e}",
+                    record.seq
+                ))
+            })?;
             table.insert(batch.episodes, origin);
             if let Some(schema) = schema {
                 validator.adopt(schema);

@@ -25,7 +25,10 @@ fn to_episodes(batch: &[(Vec<u8>, u8, bool)], level0: u64) -> Vec<(Episode, bool
         .iter()
         .enumerate()
         .map(|(i, (obs, ret, offline))| {
-            (episode(level0 + i as u64, obs, f32::from(*ret) / 10.0), *offline)
+            (
+                episode(level0 + i as u64, obs, f32::from(*ret) / 10.0),
+                *offline,
+            )
         })
         .collect()
 }

@@ -47,7 +47,10 @@ fn rapid_score_terms_match_the_hand_computation() {
     close(stored[0].global, 1.0 / 2f64.sqrt());
     close(stored[1].global, (1.0 / 2f64.sqrt() + 1.0) / 2.0);
     close(stored[1].local, 1.0);
-    close(stored[1].score, 1.0 + 0.1 + 0.001 * (1.0 / 2f64.sqrt() + 1.0) / 2.0);
+    close(
+        stored[1].score,
+        1.0 + 0.1 + 0.001 * (1.0 / 2f64.sqrt() + 1.0) / 2.0,
+    );
     assert_eq!(t.counts().count_of(&[1]), 2);
     assert_eq!(t.counts().count_of(&[2]), 2);
     assert_eq!(t.counts().count_of(&[3]), 1);
@@ -244,7 +247,10 @@ fn sampling_is_seeded_and_uniform_over_rows() {
         };
         assert_eq!(*a, expected);
     }
-    assert_eq!(table(5, RankMode::Rapid).sample(1, 0), Err(TableError::Empty));
+    assert_eq!(
+        table(5, RankMode::Rapid).sample(1, 0),
+        Err(TableError::Empty)
+    );
 }
 
 #[test]
@@ -252,13 +258,20 @@ fn restore_gives_back_the_same_table() {
     let mut t = table(6, RankMode::Rapid);
     for level in 0..6u8 {
         t.insert(
-            vec![episode(u64::from(level), &[level, level + 1, 1], f32::from(level) / 10.0)],
+            vec![episode(
+                u64::from(level),
+                &[level, level + 1, 1],
+                f32::from(level) / 10.0,
+            )],
             Origin::Online,
         );
     }
     let copy = DemoTable::restore(
         t.config().clone(),
-        t.counts().entries().map(|(k, c)| (k.to_vec(), c)).collect::<Vec<_>>(),
+        t.counts()
+            .entries()
+            .map(|(k, c)| (k.to_vec(), c))
+            .collect::<Vec<_>>(),
         t.episodes()
             .map(|(id, s)| (id, s.episode.clone(), s.pinned, s.replica, s.kept_rows))
             .collect::<Vec<_>>(),
@@ -267,6 +280,10 @@ fn restore_gives_back_the_same_table() {
     );
     copy.check_invariants().unwrap();
     assert_eq!(copy.stats(), t.stats());
-    let scores = |t: &DemoTable| t.episodes().map(|(id, s)| (id, s.score)).collect::<Vec<_>>();
+    let scores = |t: &DemoTable| {
+        t.episodes()
+            .map(|(id, s)| (id, s.score))
+            .collect::<Vec<_>>()
+    };
     assert_eq!(scores(&copy), scores(&t));
 }

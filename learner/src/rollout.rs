@@ -1,7 +1,7 @@
 //! On-policy rollout batches: the layout PPO consumes, and collecting one from a [`VecEnv`].
 
 use headstart_envs::{EpisodeRecord, VecEnv};
-use headstart_policy::{Network, sample_actions};
+use headstart_policy::Network;
 use rand_pcg::Pcg64;
 
 use crate::error::LearnerError;
@@ -105,7 +105,6 @@ pub fn collect_rollout(
             net.spec().num_actions()
         )));
     }
-    let num_actions = env.num_actions();
     let total = num_steps * n;
     let mut r = Rollout {
         num_steps,
@@ -124,15 +123,12 @@ pub fn collect_rollout(
     for _ in 0..num_steps {
         let obs = env.observations();
         r.obs.extend_from_slice(obs);
-        let out = net.forward(&net.obs_tensor(obs)?)?;
-        let logits: Vec<f32> = out.logits.flatten_all()?.to_vec1()?;
-        let values: Vec<f32> = out.values.to_vec1()?;
         // Actions drawn on the host from the seeded RNG (never candle's unseedable one).
-        let sample = sample_actions(&logits, num_actions, rng)?;
-        env.step(&sample.actions)?;
-        r.actions.extend_from_slice(&sample.actions);
-        r.log_probs.extend_from_slice(&sample.log_probs);
-        r.values.extend_from_slice(&values);
+        let act = net.act(obs, rng)?;
+        env.step(&act.actions)?;
+        r.actions.extend_from_slice(&act.actions);
+        r.log_probs.extend_from_slice(&act.log_probs);
+        r.values.extend_from_slice(&act.values);
         r.rewards.extend_from_slice(env.rewards());
         r.terminated.extend_from_slice(env.terminated());
         r.truncated.extend_from_slice(env.truncated());

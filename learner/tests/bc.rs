@@ -162,3 +162,47 @@ fn bad_demos_and_bad_rollouts_are_typed_errors() {
     l.ppo_update(&good).unwrap();
     assert_eq!(l.counters().updates, 1);
 }
+
+#[test]
+fn procgen_ppo_update_and_bc_step_move_the_shared_network() {
+    let config = LearnerConfig {
+        spec: ModelSpec::procgen(),
+        ppo: PpoConfig::procgen(),
+        bc: BcConfig {
+            batch_size: 4,
+            pretrain_steps: 0,
+            bc_batches: 1,
+        },
+        seed: 1,
+    };
+    let mut l = Learner::new(config, &Device::Cpu).unwrap();
+    let obs_len = 64 * 64 * 3;
+    let n = 16;
+    let obs: Vec<u8> = (0..n * obs_len).map(|i| (i * 37 % 251) as u8).collect();
+    let rollout = Rollout {
+        num_steps: n,
+        num_envs: 1,
+        obs_len,
+        obs: obs.clone(),
+        actions: (0..n).map(|i| (i % 15) as u8).collect(),
+        log_probs: vec![-(15f32).ln(); n],
+        values: vec![0.0; n],
+        rewards: (0..n).map(|i| if i == 7 { 10.0 } else { 0.0 }).collect(),
+        terminated: (0..n).map(|i| i == 7).collect(),
+        truncated: vec![false; n],
+        truncation_values: vec![0.0; n],
+        last_values: vec![0.0],
+    };
+    let before = group_values(&l, ParamGroup::Shared);
+    let stats = l.ppo_update(&rollout).unwrap();
+    assert!(stats.policy_loss.is_finite() && stats.value_loss > 0.0);
+    let after_ppo = group_values(&l, ParamGroup::Shared);
+    assert_ne!(before, after_ppo);
+    let mut demos = DemoTable::new(obs_len, obs[..4 * obs_len].to_vec(), vec![1, 2, 3, 4]).unwrap();
+    l.bc_step(&mut demos).unwrap();
+    assert_ne!(
+        group_values(&l, ParamGroup::Shared),
+        after_ppo,
+        "BC moves the shared Procgen net"
+    );
+}

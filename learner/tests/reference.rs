@@ -62,7 +62,7 @@ fn close(got: f64, want: f64, tol: f64, what: &str) {
     );
 }
 
-fn ppo_case() -> (Network, Minibatch, Value) {
+fn ppo_case() -> (Network, Minibatch, Value, Vec<(String, Var)>) {
     let f = fixture();
     let p = &f["ppo"];
     let dev = Device::Cpu;
@@ -77,12 +77,13 @@ fn ppo_case() -> (Network, Minibatch, Value) {
         num_actions,
     };
     let mut tensors = HashMap::new();
+    let mut vars = Vec::new();
     for ps in spec.params() {
         let vals = f32s(&p["params"][&ps.name]);
-        tensors.insert(
-            ps.name.clone(),
-            Tensor::from_vec(vals, ps.shape.as_slice(), &dev).unwrap(),
-        );
+        let var =
+            Var::from_tensor(&Tensor::from_vec(vals, ps.shape.as_slice(), &dev).unwrap()).unwrap();
+        tensors.insert(ps.name.clone(), var.as_tensor().clone());
+        vars.push((ps.name.clone(), var));
     }
     let net = Network::new(&spec, &tensors, &dev).unwrap();
     let obs: Vec<u8> = p["obs"]
@@ -107,12 +108,12 @@ fn ppo_case() -> (Network, Minibatch, Value) {
         advantages: Tensor::from_vec(adv, b, &dev).unwrap(),
         returns: Tensor::from_vec(f32s(&p["returns"]), b, &dev).unwrap(),
     };
-    (net, mb, p["expected"].clone())
+    (net, mb, p["expected"].clone(), vars)
 }
 
 #[test]
 fn ppo_loss_matches_numpy() {
-    let (net, mb, want) = ppo_case();
+    let (net, mb, want, _) = ppo_case();
     let got_adv: Vec<f32> = mb.advantages.to_vec1().unwrap();
     for (g, w) in got_adv.iter().zip(f64s(&want["normalized_advantages"])) {
         close(*g as f64, w, 1e-5, "normalised advantage");
@@ -156,8 +157,39 @@ fn ppo_loss_matches_numpy() {
 }
 
 #[test]
+fn ppo_gradients_match_numpy_finite_differences() {
+    let (net, mb, want, vars) = ppo_case();
+    let loss = ppo_loss(&net, &mb, &PpoConfig::minigrid()).unwrap();
+    let grads = loss.total.backward().unwrap();
+    let mut checked = 0;
+    for (name, var) in &vars {
+        let got: Vec<f32> = grads
+            .get(var.as_tensor())
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let fd = f64s(&want["grads"][name]);
+        assert_eq!(got.len(), fd.len(), "{name}");
+        for (i, (g, w)) in got.iter().zip(&fd).enumerate() {
+            // f32 autograd against f64 central differences (h = 1e-6).
+            assert!(
+                (*g as f64 - w).abs() <= 2e-5 + 1e-4 * w.abs(),
+                "d loss / d {name}[{i}]: {g} vs numpy {w}"
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(
+        checked, 160,
+        "every parameter of the 6-5-5-4 / 6-5-5-1 nets"
+    );
+}
+
+#[test]
 fn bc_loss_matches_numpy() {
-    let (net, mb, want) = ppo_case();
+    let (net, mb, want, _) = ppo_case();
     let loss: f32 = bc_loss(&net, &mb.obs, &mb.actions)
         .unwrap()
         .to_scalar()

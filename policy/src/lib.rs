@@ -21,7 +21,7 @@ pub mod tanh;
 pub mod weights;
 
 pub use error::PolicyError;
-pub use network::{Network, NetworkOutput};
+pub use network::{Act, Network, NetworkOutput};
 pub use params::Params;
 pub use sampling::{ActionSample, sample_actions};
 pub use spec::{Init, ModelSpec, ParamGroup, ParamSpec};

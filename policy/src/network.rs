@@ -9,6 +9,7 @@ use crate::error::PolicyError;
 use crate::impala::Impala;
 use crate::mlp::Mlp;
 use crate::params::check_tensors;
+use crate::sampling::sample_actions;
 use crate::spec::ModelSpec;
 
 /// Output of one forward pass.
@@ -23,6 +24,14 @@ pub struct NetworkOutput {
 enum Body {
     Minigrid { actor: Mlp, critic: Mlp },
     Impala(Impala),
+}
+
+/// What an actor needs per step: sampled actions, their log-probabilities, the values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Act {
+    pub actions: Vec<u8>,
+    pub log_probs: Vec<f32>,
+    pub values: Vec<f32>,
 }
 
 /// Actor + critic of one [`ModelSpec`].
@@ -116,5 +125,18 @@ impl Network {
             Body::Minigrid { actor, .. } => actor.forward(obs),
             Body::Impala(net) => Ok(net.forward(obs)?.0),
         }
+    }
+
+    /// One acting step on a slot-major u8 observation batch: forward pass, then one action
+    /// per row sampled on the host with the seeded `rng`.
+    pub fn act(&self, obs: &[u8], rng: &mut rand_pcg::Pcg64) -> Result<Act, PolicyError> {
+        let out = self.forward(&self.obs_tensor(obs)?)?;
+        let logits: Vec<f32> = out.logits.flatten_all()?.to_vec1()?;
+        let sample = sample_actions(&logits, self.spec.num_actions(), rng)?;
+        Ok(Act {
+            actions: sample.actions,
+            log_probs: sample.log_probs,
+            values: out.values.to_vec1()?,
+        })
     }
 }

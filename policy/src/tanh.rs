@@ -19,12 +19,7 @@ const ALPHA: [f32; 7] = [
     2.000_188e-13,
     -2.760_768_5e-16,
 ];
-const BETA: [f32; 4] = [
-    4.893_525e-3,
-    2.268_434_6e-3,
-    1.185_347_1e-4,
-    1.198_258_4e-6,
-];
+const BETA: [f32; 4] = [4.893_525e-3, 2.268_434_6e-3, 1.185_347_1e-4, 1.198_258_4e-6];
 const CLAMP: f32 = 7.905_311;
 
 /// tanh of one value by the rational approximation.

@@ -2,7 +2,8 @@
 """Independent float64 numpy reference values for the learner's unit tests.
 
 Computes, from inputs it draws itself (numpy default_rng, fixed seed):
-  - the PPO minibatch loss of a small separate actor/critic tanh MLP (CleanRL formulas:
+  - the PPO minibatch loss of a small separate actor/critic tanh MLP, and its gradient with
+    respect to every parameter by central finite differences (no autograd involved) (CleanRL formulas:
     per-minibatch advantage normalisation with unbiased std + 1e-8, clipped surrogate,
     elementwise clipped value loss 0.5*mean(max(.,.)), entropy, approx-KL k3, clip fraction);
   - GAE with terminated vs truncated steps, with and without time-out bootstrapping;
@@ -72,6 +73,39 @@ pg = np.maximum(-adv * ratio, -adv * np.clip(ratio, 1 - CLIP, 1 + CLIP)).mean()
 v_clip = old_values + np.clip(values - old_values, -CLIP, CLIP)
 vl = 0.5 * np.maximum((values - returns) ** 2, (v_clip - returns) ** 2).mean()
 entropy = -(np.exp(logp_all) * logp_all).sum(axis=1).mean()
+
+
+def total_loss(p):
+    """The PPO total loss as a function of all parameters (for finite differences)."""
+    saved = dict(params)
+    params.update(p)
+    try:
+        lp_all = log_softmax(mlp("actor", x))
+        lp = lp_all[np.arange(B), actions]
+        v = mlp("critic", x)[:, 0]
+        r = np.exp(lp - old_logp)
+        pg_ = np.maximum(-adv * r, -adv * np.clip(r, 1 - CLIP, 1 + CLIP)).mean()
+        vc = old_values + np.clip(v - old_values, -CLIP, CLIP)
+        vl_ = 0.5 * np.maximum((v - returns) ** 2, (vc - returns) ** 2).mean()
+        ent_ = -(np.exp(lp_all) * lp_all).sum(axis=1).mean()
+        return pg_ - ENT * ent_ + VF * vl_
+    finally:
+        params.clear()
+        params.update(saved)
+
+
+# Central finite differences in float64: an autograd-free reference for the gradients.
+grads = {}
+for name, value in params.items():
+    g = np.zeros_like(value)
+    for idx in np.ndindex(value.shape):
+        h = 1e-6
+        plus, minus = value.copy(), value.copy()
+        plus[idx] += h
+        minus[idx] -= h
+        g[idx] = (total_loss({name: plus}) - total_loss({name: minus})) / (2 * h)
+    grads[name] = g
+
 ppo = {
     "obs_len": OBS, "hidden": HID, "num_actions": ACT,
     "params": {k: v.ravel().tolist() for k, v in params.items()},
@@ -86,6 +120,7 @@ ppo = {
         "total": pg - ENT * entropy + VF * vl,
         "values_clipped": int((np.abs(values - old_values) > CLIP).sum()),
         "bc_loss": -new_logp.mean(),
+        "grads": {k: v.ravel().tolist() for k, v in grads.items()},
     },
 }
 

@@ -10,6 +10,8 @@ pub enum BenchCommand {
     Transport(bench_transport::TransportBenchArgs),
     /// PPO update, BC step and IMPALA forward/backward timings of the learner (candle, CPU).
     Learner(super::bench_learner::LearnerBenchArgs),
+    /// Buffer server: demos-table ranking + BC sampling, and episode ingest over gRPC / shm.
+    Buffer(super::bench_buffer::BufferBenchArgs),
     /// One end of a transport benchmark or test (spawned by `bench transport` and the tests).
     #[command(hide = true, subcommand)]
     TransportPeer(bench_transport::PeerCommand),
@@ -20,5 +22,6 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Transport(args) => bench_transport::bench(args),
         BenchCommand::TransportPeer(peer) => bench_transport::peer(peer),
         BenchCommand::Learner(args) => super::bench_learner::bench(args),
+        BenchCommand::Buffer(args) => super::bench_buffer::bench(args),
     }
 }

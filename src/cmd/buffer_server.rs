@@ -60,7 +60,11 @@ pub fn run(args: BufferServerArgs) -> anyhow::Result<()> {
     runtime.block_on(serve(args, config, listen))
 }
 
-async fn serve(args: BufferServerArgs, config: ServerConfig, listen: SocketAddr) -> anyhow::Result<()> {
+async fn serve(
+    args: BufferServerArgs,
+    config: ServerConfig,
+    listen: SocketAddr,
+) -> anyhow::Result<()> {
     if let Some(addr) = args.metrics {
         server::install_metrics(addr).context("starting the metrics endpoint")?;
     }

@@ -96,7 +96,12 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
         reading.await??;
         let ack = match reply {
             Ok(ack) => ack.into_inner(),
-            Err(status) if status.code() == tonic::Code::InvalidArgument => {
+            Err(status)
+                if matches!(
+                    status.code(),
+                    tonic::Code::InvalidArgument | tonic::Code::Unauthenticated
+                ) =>
+            {
                 return Err(bad_input(format!("server rejected the dataset: {}", status.message())));
             }
             Err(status) => return Err(anyhow::anyhow!("SubmitDemos failed: {status}")),
@@ -152,6 +157,9 @@ pub fn stats(server: &str, as_json: bool) -> anyhow::Result<()> {
     println!("  trajectories / level  {per_level:.2}");
     println!("  mean (s,a) / traj     {:.2}", reply.demo_mean_length);
     println!("  mean return           {:.3}", reply.demo_mean_return);
-    println!("  episodes / rows       {} / {}", reply.demo_episodes, reply.demo_rows);
+    println!(
+        "  episodes / rows       {} / {}",
+        reply.demo_episodes, reply.demo_rows
+    );
     Ok(())
 }

@@ -1,8 +1,10 @@
 //! One module per subcommand.
 
+pub mod actor;
 pub mod bench;
 pub mod bench_buffer;
 pub mod buffer_server;
+pub mod check_config;
 pub mod bench_learner;
 pub mod bench_transport;
 pub mod demos;

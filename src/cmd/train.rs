@@ -9,9 +9,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
+use headstart_envs::VecEnv;
 use headstart_envs::minigrid::{
     ActionOrder, MiniGridVecEnv, RngKind, SeedRange, Task, VecEnvConfig,
 };
+use headstart_envs::procgen::{Game, ProcgenOptions, ProcgenVecEnv};
 use headstart_learner::bc::DemoSource;
 use headstart_learner::checkpoint::write_atomic;
 use headstart_learner::metrics::MetricsRow;
@@ -27,7 +29,8 @@ pub struct TrainArgs {
     /// Run the env and the learner in this process (the only mode this command has so far).
     #[arg(long)]
     pub serial: bool,
-    /// MiniGrid task id (`MiniGrid-DoorKey-5x5-v0`, `DoorKey-5x5`, or an alias like `O1Dlhb`).
+    /// MiniGrid task id (`MiniGrid-DoorKey-5x5-v0`, `DoorKey-5x5`, or an alias like `O1Dlhb`)
+    /// or `procgen:<game>` (shared IMPALA network; CPU training of it is slow).
     #[arg(long)]
     pub task: String,
     /// Demonstration dataset (safetensors, `headstart demos ...`) for BC.
@@ -42,9 +45,9 @@ pub struct TrainArgs {
     /// Rows per BC step.
     #[arg(long, default_value_t = 256)]
     pub bc_batch_size: usize,
-    /// Adam learning rate (PPO and BC).
-    #[arg(long, default_value_t = 1e-4)]
-    pub lr: f64,
+    /// Adam learning rate (PPO and BC); default Table A: MiniGrid 1e-4, Procgen 5e-4.
+    #[arg(long)]
+    pub lr: Option<f64>,
     /// Envs stepped in lock-step.
     #[arg(long, default_value_t = 16)]
     pub envs: usize,
@@ -60,7 +63,7 @@ pub struct TrainArgs {
     /// Output folder (default `runs/serial-<task>-s<seed>`).
     #[arg(long)]
     pub run_dir: Option<PathBuf>,
-    /// Training levels: seeds 0..N (paper 10,000).
+    /// Training levels: seeds 0..N (paper: MiniGrid 10,000; Procgen 200, 0 = unlimited).
     #[arg(long, default_value_t = 10_000)]
     pub num_train_levels: u64,
     /// Level RNG backend: numpy (minigrid 3.x) or gym021 (the paper's levels).
@@ -80,13 +83,25 @@ pub struct TrainArgs {
     pub resume: bool,
 }
 
+/// Which environment family a `--task` names.
+enum Family {
+    Minigrid(Task),
+    Procgen(Game),
+}
+
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if !args.serial {
         return Err(bad_input(
             "only serial training exists so far: pass --serial",
         ));
     }
-    let task = Task::from_id(&args.task).map_err(|e| bad_input(format!("--task: {e}")))?;
+    let family = if args.task.starts_with("procgen:") {
+        Family::Procgen(
+            Game::from_task_id(&args.task).map_err(|e| bad_input(format!("--task: {e}")))?,
+        )
+    } else {
+        Family::Minigrid(Task::from_id(&args.task).map_err(|e| bad_input(format!("--task: {e}")))?)
+    };
     let rng_kind: RngKind = args
         .rng
         .parse()
@@ -107,12 +122,23 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if args.pretrain_steps > 0 && args.demos.is_none() {
         return Err(bad_input("--pretrain-steps needs --demos"));
     }
-    let levels = SeedRange::new(0, args.num_train_levels)
-        .map_err(|e| bad_input(format!("--num-train-levels: {e}")))?;
+    // Table A per family: MiniGrid separate MLPs, Procgen the shared IMPALA network.
+    let (spec, ppo_defaults, name) = match &family {
+        Family::Minigrid(task) => (
+            ModelSpec::minigrid(),
+            PpoConfig::minigrid(),
+            task.short_name().to_string(),
+        ),
+        Family::Procgen(game) => (
+            ModelSpec::procgen(),
+            PpoConfig::procgen(),
+            game.name().to_string(),
+        ),
+    };
     let ppo = PpoConfig {
-        lr: args.lr,
+        lr: args.lr.unwrap_or(ppo_defaults.lr),
         bootstrap_on_timeout: args.bootstrap_on_timeout,
-        ..PpoConfig::minigrid()
+        ..ppo_defaults
     };
     let bc = BcConfig {
         batch_size: args.bc_batch_size,
@@ -121,7 +147,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     };
     let config = SerialConfig {
         learner: LearnerConfig {
-            spec: ModelSpec::minigrid(),
+            spec,
             ppo,
             bc,
             seed: args.seed,
@@ -133,28 +159,61 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         .learner
         .validate()
         .map_err(|e| bad_input(e.to_string()))?;
+    let run_dir = args
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/serial-{name}-s{}", args.seed)));
 
-    let mut demos = match &args.demos {
-        Some(path) => Some(load_demos(path, task, action_order)?),
-        None => None,
-    };
-    let run_dir = args.run_dir.clone().unwrap_or_else(|| {
-        PathBuf::from(format!("runs/serial-{}-s{}", task.short_name(), args.seed))
-    });
-    std::fs::create_dir_all(&run_dir)
+    match family {
+        Family::Minigrid(task) => {
+            let demos = match &args.demos {
+                Some(path) => Some(load_demos(path, task.info.gym_id, Some(action_order))?),
+                None => None,
+            };
+            let levels = SeedRange::new(0, args.num_train_levels)
+                .map_err(|e| bad_input(format!("--num-train-levels: {e}")))?;
+            let env = MiniGridVecEnv::new(VecEnvConfig {
+                task,
+                rng_kind,
+                action_order,
+                num_envs: args.envs,
+                levels,
+                sampler_seed: args.seed,
+                first_slot: 0,
+            })?;
+            drive(&args, config, env, demos, &run_dir)
+        }
+        Family::Procgen(game) => {
+            let demos = match &args.demos {
+                Some(path) => Some(load_demos(path, &format!("procgen-{}", game.name()), None)?),
+                None => None,
+            };
+            // The paper's Procgen training levels: 200 levels from 0, easy mode.
+            let num_levels = u32::try_from(args.num_train_levels)
+                .map_err(|_| bad_input("--num-train-levels is too large for Procgen"))?;
+            let options = ProcgenOptions {
+                num_levels,
+                rand_seed: args.seed as u32,
+                ..ProcgenOptions::new(game, args.envs)
+            };
+            let env = ProcgenVecEnv::new(options)?;
+            drive(&args, config, env, demos, &run_dir)
+        }
+    }
+}
+
+/// The training loop for any vector env: pre-training, updates, metrics rows, checkpoints.
+fn drive<E: VecEnv>(
+    args: &TrainArgs,
+    config: SerialConfig,
+    env: E,
+    mut demos: Option<DemoTable>,
+    run_dir: &Path,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(run_dir)
         .with_context(|| format!("creating run dir {}", run_dir.display()))?;
     let checkpoint = run_dir.join("checkpoint.safetensors");
     let metrics_path = run_dir.join("metrics.jsonl");
-
-    let env = MiniGridVecEnv::new(VecEnvConfig {
-        task,
-        rng_kind,
-        action_order,
-        num_envs: args.envs,
-        levels,
-        sampler_seed: args.seed,
-        first_slot: 0,
-    })?;
     let device = headstart_policy::default_device()?;
     let mut run = if args.resume {
         let bytes = std::fs::read(&checkpoint).map_err(|e| {
@@ -172,10 +231,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         };
         if saved != config {
             return Err(bad_input(format!(
-                "--resume: {} was written with other arguments (saved {:?}, given {:?})",
-                checkpoint.display(),
-                saved,
-                config
+                "--resume: {} was written with other arguments (saved {saved:?}, given {config:?})",
+                checkpoint.display()
             )));
         }
         run.set_max_frames(config.max_frames);
@@ -261,21 +318,27 @@ fn truncate_metrics(path: &Path, updates: u64) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Loads a demo dataset into memory, checking it was recorded on this task with this action order.
-fn load_demos(path: &Path, task: Task, action_order: ActionOrder) -> anyhow::Result<DemoTable> {
+/// Loads a demo dataset into memory, checking it was recorded on `env_id` (and, for
+/// MiniGrid, with this action order).
+fn load_demos(
+    path: &Path,
+    env_id: &str,
+    action_order: Option<ActionOrder>,
+) -> anyhow::Result<DemoTable> {
     let mut reader = DatasetReader::open(path).map_err(|e| bad_input(format!("--demos: {e}")))?;
     let meta = reader.metadata().clone();
-    if meta.env_id != task.info.gym_id {
+    if meta.env_id != env_id {
         return Err(bad_input(format!(
-            "--demos {}: recorded on {}, training on {}",
+            "--demos {}: recorded on {}, training on {env_id}",
             path.display(),
-            meta.env_id,
-            task.info.gym_id
+            meta.env_id
         )));
     }
-    if meta.action_order != action_order.to_string() {
+    if let Some(order) = action_order
+        && meta.action_order != order.to_string()
+    {
         return Err(bad_input(format!(
-            "--demos {}: actions are in `{}` order, training uses `{action_order}` (pass --action-order {})",
+            "--demos {}: actions are in `{}` order, training uses `{order}` (pass --action-order {})",
             path.display(),
             meta.action_order,
             meta.action_order

@@ -3,6 +3,8 @@
 
 #![allow(dead_code)]
 
+pub mod server;
+
 use headstart_proto::v1::{Episode, ObsDtype, ObsSpec};
 
 pub const ENV: &str = "MiniGrid-Test-v0";
@@ -21,7 +23,10 @@ pub fn episode(level: u64, obs: &[u8], ret: f32) -> Episode {
             dtype: ObsDtype::U8 as i32,
         }),
         observations: obs.to_vec().into(),
-        actions: (0..steps).map(|t| (t % 7) as u8).collect::<Vec<u8>>().into(),
+        actions: (0..steps)
+            .map(|t| (t % 7) as u8)
+            .collect::<Vec<u8>>()
+            .into(),
         rewards,
         terminated: true,
         ..Episode::default()

@@ -21,6 +21,8 @@ use crate::{TransportError, probe};
 
 /// How long a publisher waits for a live subscriber to answer its hello or its FIN.
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(30);
+/// Messages queued between `send` and the thread that owns the ports.
+const COMMAND_QUEUE: usize = 32;
 /// Wake the subscriber at least every this many chunks (half its per-publisher buffer).
 const NOTIFY_EVERY_CHUNKS: usize = frames::SUBSCRIBER_BUFFER / 2;
 /// How often a blocked or sending publisher checks that the subscriber is still alive.
@@ -50,7 +52,7 @@ impl ShmPublisher {
             });
         }
         let (slot, slot_lock) = take_slot(channel)?;
-        let (commands, command_rx) = mpsc::channel(4);
+        let (commands, command_rx) = mpsc::channel(COMMAND_QUEUE);
         let (ready_tx, ready_rx) = oneshot::channel();
         let failure = std::sync::Arc::new(std::sync::Mutex::new(None));
         let worker = Worker {

@@ -14,8 +14,12 @@ use super::frames::{self, FIN_ACK_BASE, HELLO_BASE};
 use super::{MAX_PUBLISHERS, liveness};
 use crate::{Envelope, TransportError};
 
-/// Whole messages buffered between shared memory and the consumer.
-const QUEUE: usize = 32;
+/// Batches of messages buffered between shared memory and the consumer. Messages cross
+/// the thread boundary in batches (whatever one wake-up drained, up to the limits below)
+/// so the consumer is woken once per batch, not once per message.
+const QUEUE: usize = 8;
+const BATCH_MESSAGES: usize = 64;
+const BATCH_BYTES: usize = 4 << 20;
 /// How long the thread sleeps in `timed_wait` when nothing happens (it checks for shutdown
 /// at least this often).
 const IDLE_WAIT: Duration = Duration::from_millis(100);
@@ -23,7 +27,9 @@ const IDLE_WAIT: Duration = Duration::from_millis(100);
 /// Receives messages from up to [`MAX_PUBLISHERS`] shm publishers.
 pub struct ShmSubscriber {
     name: String,
-    messages: mpsc::Receiver<Envelope>,
+    batches: mpsc::Receiver<Vec<Envelope>>,
+    /// The rest of the batch being handed out.
+    pending: std::collections::VecDeque<Envelope>,
     shutdown: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
     stale_nodes_removed: u64,
@@ -40,14 +46,14 @@ impl ShmSubscriber {
             }
         })?;
         let lock = claim(channel)?;
-        let (tx, messages) = mpsc::channel(QUEUE);
+        let (tx, batches) = mpsc::channel(QUEUE);
         // A std channel: `bind` may run inside or outside a tokio runtime.
         let (started_tx, started_rx) = std::sync::mpsc::sync_channel(1);
         let shutdown = Arc::new(AtomicBool::new(false));
         let worker = Worker {
             channel: channel.to_string(),
             _lock: lock,
-            messages: tx,
+            batches: tx,
             shutdown: shutdown.clone(),
         };
         let thread = std::thread::Builder::new()
@@ -60,7 +66,8 @@ impl ShmSubscriber {
         match started_rx.recv() {
             Ok(Ok(stale_nodes_removed)) => Ok(Self {
                 name: channel.to_string(),
-                messages,
+                batches,
+                pending: Default::default(),
                 shutdown,
                 thread: Some(thread),
                 stale_nodes_removed,
@@ -85,7 +92,10 @@ impl ShmSubscriber {
 
     /// The next message from any publisher.
     pub async fn recv(&mut self) -> Option<Envelope> {
-        self.messages.recv().await
+        if self.pending.is_empty() {
+            self.pending.extend(self.batches.recv().await?);
+        }
+        self.pending.pop_front()
     }
 }
 
@@ -93,7 +103,7 @@ impl Drop for ShmSubscriber {
     fn drop(&mut self) {
         self.shutdown.store(true, Ordering::Release);
         // Closing the queue unblocks a worker waiting for room in it.
-        self.messages.close();
+        self.batches.close();
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
         }
@@ -129,7 +139,7 @@ struct Worker {
     channel: String,
     /// Held (never read): tells publishers this subscriber is alive.
     _lock: File,
-    messages: mpsc::Sender<Envelope>,
+    batches: mpsc::Sender<Vec<Envelope>>,
     shutdown: Arc<AtomicBool>,
 }
 
@@ -194,6 +204,8 @@ impl Worker {
                 }
             }
             fin_acks.clear();
+            let mut batch = Vec::new();
+            let mut batch_bytes = 0;
             loop {
                 let sample = match subscriber.receive() {
                     Ok(Some(sample)) => sample,
@@ -224,16 +236,34 @@ impl Worker {
                         sequence: header.sequence,
                         payload,
                     };
-                    // Blocking here is the backpressure: publishers' buffers fill and they wait.
-                    if self.messages.blocking_send(envelope).is_err() {
+                    batch_bytes += envelope.payload.len();
+                    batch.push(envelope);
+                    // An empty queue means the consumer is waiting: hand over at once. A
+                    // busy consumer gets what piles up meanwhile in one batch.
+                    let consumer_idle = self.batches.capacity() == QUEUE;
+                    let full = batch.len() >= BATCH_MESSAGES || batch_bytes >= BATCH_BYTES;
+                    if (consumer_idle || full) && !self.hand_over(&mut batch, &mut batch_bytes) {
                         return;
                     }
                 }
+            }
+            // Everything before a FIN must be handed over before the FIN is confirmed.
+            if !self.hand_over(&mut batch, &mut batch_bytes) {
+                return;
             }
             for &slot in &fin_acks {
                 let _ = ready.notify_with_custom_event_id(EventId::new(FIN_ACK_BASE + slot));
             }
         }
+    }
+}
+
+impl Worker {
+    /// Hands the batch to the consumer; false once the consumer is gone. Blocking here is the
+    /// backpressure: while the consumer is behind, publishers' buffers fill and they wait.
+    fn hand_over(&self, batch: &mut Vec<Envelope>, batch_bytes: &mut usize) -> bool {
+        *batch_bytes = 0;
+        batch.is_empty() || self.batches.blocking_send(std::mem::take(batch)).is_ok()
     }
 }
 

@@ -1,0 +1,173 @@
+//! What an actor process is told: where the server is, which envs to run, its place in the
+//! run (actor id, global env slots, seed), and its role (rollouts or evaluation).
+
+use std::time::Duration;
+
+use headstart_envs::minigrid::{ActionOrder, LevelSampler, RngKind, SeedRange};
+
+use crate::error::ActorError;
+
+/// Sync (the paper): after a rollout of version v, wait for v+1. Async: act with whatever
+/// is newest, never wait (after the first weights).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SyncMode {
+    #[default]
+    Sync,
+    Async,
+}
+
+/// What the actor produces.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Role {
+    /// Rollout chunks and finished episodes on the training levels.
+    Rollout {
+        /// Steps per env in one chunk (the learner's steps_per_update / all envs).
+        steps: usize,
+        /// Stop after this many chunks were accepted (None: run until shut down).
+        max_rollouts: Option<u64>,
+    },
+    /// Test return and success on a disjoint range of test levels, once per new version.
+    Evaluator {
+        test_levels: SeedRange,
+        episodes_per_slot: usize,
+        /// Stop after this many evaluations (None: run until shut down).
+        max_evaluations: Option<u64>,
+    },
+}
+
+/// Reconnect delays: `initial`, doubled after every failed attempt, at most `max`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Backoff {
+    pub initial: Duration,
+    pub max: Duration,
+}
+
+impl Default for Backoff {
+    fn default() -> Self {
+        Self {
+            initial: Duration::from_millis(100),
+            max: Duration::from_secs(5),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActorConfig {
+    /// `grpc://HOST:PORT` of the buffer server.
+    pub server: String,
+    /// Bearer token for write calls, when the server wants one.
+    pub token: Option<String>,
+    /// MiniGrid task id or alias (`O1Dlhb`), or `procgen:<game>`.
+    pub task: String,
+    /// Envs this process steps (K).
+    pub num_envs: usize,
+    pub actor_id: u32,
+    /// Global slot of the first env (default `actor_id * num_envs`).
+    pub first_slot: Option<u32>,
+    /// Run seed: level samplers and action generators derive from (seed, global slot).
+    pub seed: u64,
+    /// MiniGrid level generator and action numbering.
+    pub rng: RngKind,
+    pub action_order: ActionOrder,
+    /// Training levels (MiniGrid seeds; Procgen `start_level`/`num_levels`).
+    pub train_levels: SeedRange,
+    pub mode: SyncMode,
+    pub role: Role,
+    pub heartbeat_interval: Duration,
+    pub backoff: Backoff,
+}
+
+impl ActorConfig {
+    /// A rollout actor with the paper's MiniGrid defaults (10,000 training levels, sync).
+    pub fn rollout(server: &str, task: &str, num_envs: usize, actor_id: u32, seed: u64) -> Self {
+        Self {
+            server: server.to_owned(),
+            token: None,
+            task: task.to_owned(),
+            num_envs,
+            actor_id,
+            first_slot: None,
+            seed,
+            rng: RngKind::Numpy,
+            action_order: ActionOrder::Upstream,
+            train_levels: SeedRange {
+                start: 0,
+                count: 10_000,
+            },
+            mode: SyncMode::Sync,
+            role: Role::Rollout {
+                steps: 128,
+                max_rollouts: None,
+            },
+            heartbeat_interval: Duration::from_secs(1),
+            backoff: Backoff::default(),
+        }
+    }
+
+    /// Global slot of the first env.
+    pub fn first_slot(&self) -> Result<u32, ActorError> {
+        match self.first_slot {
+            Some(slot) => Ok(slot),
+            None => u32::try_from(self.num_envs)
+                .ok()
+                .and_then(|k| k.checked_mul(self.actor_id))
+                .ok_or_else(|| {
+                    ActorError::Config(format!(
+                        "actor id {} x {} envs does not fit a u32 slot number",
+                        self.actor_id, self.num_envs
+                    ))
+                }),
+        }
+    }
+
+    /// Everything that can be checked before touching an env or the network.
+    pub fn validate(&self) -> Result<(), ActorError> {
+        if self.num_envs == 0 {
+            return Err(ActorError::Config("envs: must be at least 1".into()));
+        }
+        let first = self.first_slot()?;
+        if first.checked_add(self.num_envs as u32).is_none() {
+            return Err(ActorError::Config(format!(
+                "slots {first}+{} do not fit a u32",
+                self.num_envs
+            )));
+        }
+        crate::client::endpoint_uri(&self.server)?;
+        if self.backoff.initial.is_zero() || self.backoff.max < self.backoff.initial {
+            return Err(ActorError::Config(
+                "backoff: initial must be > 0 and at most max".into(),
+            ));
+        }
+        match &self.role {
+            Role::Rollout { steps, .. } => {
+                if *steps == 0 || u32::try_from(*steps).is_err() {
+                    return Err(ActorError::Config(format!(
+                        "steps: {steps} is not in 1..={}",
+                        u32::MAX
+                    )));
+                }
+            }
+            Role::Evaluator {
+                test_levels,
+                episodes_per_slot,
+                ..
+            } => {
+                if *episodes_per_slot == 0 {
+                    return Err(ActorError::Config(
+                        "evaluation episodes: must be at least 1 per env".into(),
+                    ));
+                }
+                LevelSampler::check_disjoint(self.train_levels, *test_levels)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The levels this actor's episodes run on.
+    pub fn levels(&self) -> SeedRange {
+        match &self.role {
+            Role::Rollout { .. } => self.train_levels,
+            Role::Evaluator { test_levels, .. } => *test_levels,
+        }
+    }
+}

@@ -1,0 +1,65 @@
+//! Building the actor's vector env from its config: MiniGrid natively, Procgen through its
+//! `libenv.so`.
+
+use headstart_envs::VecEnv;
+use headstart_envs::minigrid::{self, MiniGridVecEnv, RngKind, Task, VecEnvConfig};
+use headstart_envs::procgen::{Game, ProcgenOptions, ProcgenVecEnv};
+use headstart_proto::v1::{ActionOrder as WireActionOrder, RngBackend};
+
+use crate::config::ActorConfig;
+use crate::error::ActorError;
+use crate::slots::EnvInfo;
+
+/// A vector env the actor can move onto a blocking thread.
+pub type BoxedEnv = Box<dyn VecEnv + Send>;
+
+/// The env of `config` (not yet reset) and what the wire messages say about it.
+pub fn build_env(config: &ActorConfig) -> Result<(BoxedEnv, EnvInfo), ActorError> {
+    let levels = config.levels();
+    let first_slot = config.first_slot()?;
+    if config.task.starts_with("procgen:") {
+        let game = Game::from_task_id(&config.task).map_err(headstart_envs::EnvError::from)?;
+        let mut options = ProcgenOptions::new(game, config.num_envs);
+        options.start_level = u32::try_from(levels.start)
+            .map_err(|_| ActorError::Config(format!("level {} is past u32", levels.start)))?;
+        options.num_levels = u32::try_from(levels.count)
+            .map_err(|_| ActorError::Config(format!("{} levels is past u32", levels.count)))?;
+        // Procgen draws levels inside libenv: one stream per handle, seeded per actor.
+        options.rand_seed = (config.seed as u32) ^ first_slot.wrapping_mul(0x9e37_79b9);
+        let env = ProcgenVecEnv::new(options)?;
+        let info = EnvInfo {
+            env_id: format!("procgen:{}", game.name()),
+            rng: RngBackend::Procgen,
+            action_order: WireActionOrder::Procgen,
+            obs_shape: shape(env.obs_shape()),
+        };
+        return Ok((Box::new(env), info));
+    }
+    let task = Task::from_id(&config.task)?;
+    let env = MiniGridVecEnv::new(VecEnvConfig {
+        task,
+        rng_kind: config.rng,
+        action_order: config.action_order,
+        num_envs: config.num_envs,
+        levels,
+        sampler_seed: config.seed,
+        first_slot: first_slot as usize,
+    })?;
+    let info = EnvInfo {
+        env_id: task.info.gym_id.to_owned(),
+        rng: match config.rng {
+            RngKind::Numpy => RngBackend::Numpy,
+            RngKind::Gym021 => RngBackend::Gym021,
+        },
+        action_order: match config.action_order {
+            minigrid::ActionOrder::Upstream => WireActionOrder::Upstream,
+            minigrid::ActionOrder::Paper => WireActionOrder::Paper,
+        },
+        obs_shape: shape(env.obs_shape()),
+    };
+    Ok((Box::new(env), info))
+}
+
+fn shape(dims: &[usize]) -> Vec<u32> {
+    dims.iter().map(|&d| d as u32).collect()
+}

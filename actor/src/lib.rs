@@ -1,0 +1,35 @@
+//! headstart's actors (ARCHITECTURE.md, "The cycle"): each process steps K envs of one task
+//! with the latest published weights (CPU inference, batched over its envs), samples every
+//! env slot's actions from that slot's own seeded generator, and streams rollout chunks and
+//! finished episodes to the buffer server. Sync mode waits for version v+1 after a rollout
+//! of version v; async mode acts with whatever is newest. An evaluator plays held-out test
+//! levels once per new version and reports test return and success.
+//!
+//! - [`collect_rollout`]: the pure, synchronous rollout core (no network);
+//! - [`evaluate`]: the pure evaluation core;
+//! - [`run`]: the process loop (connect, weights, rollouts, heartbeats, reconnect with backoff).
+//!
+//! Set `RAYON_NUM_THREADS=1` in actor processes: inference batches are small and several
+//! actors share a host (spec/rust-stack.md).
+
+pub mod client;
+pub mod config;
+pub mod env;
+pub mod error;
+pub mod evaluate;
+pub mod policy;
+pub mod rng;
+pub mod rollout;
+pub mod service;
+pub mod slots;
+pub mod weights;
+
+pub use config::{ActorConfig, Backoff, Role, SyncMode};
+pub use env::build_env;
+pub use error::ActorError;
+pub use evaluate::{Evaluation, evaluate};
+pub use policy::{Act, Policy};
+pub use rng::{eval_slot_rng, slot_rng};
+pub use rollout::{Collected, collect_rollout};
+pub use service::{ActorEvent, ActorReport, run, run_with_events};
+pub use slots::{EnvInfo, PartialEpisode, Slots};

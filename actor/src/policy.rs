@@ -1,0 +1,116 @@
+//! The actor's copy of the policy: a network built from plain tensors decoded from the
+//! published safetensors bytes (no `Var`s, so inference records no graph), run on the CPU,
+//! batched over the actor's envs, with one seeded generator per env slot for sampling.
+
+use candle_core::Device;
+use headstart_policy::{ModelSpec, Network, decode_weights, sample_actions};
+use rand_pcg::Pcg64;
+
+use crate::error::ActorError;
+
+/// Actions, log-probabilities and values for one batch of observations.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Act {
+    pub actions: Vec<u8>,
+    pub log_probs: Vec<f32>,
+    pub values: Vec<f32>,
+}
+
+/// A network and the policy version it holds.
+#[derive(Clone)]
+pub struct Policy {
+    network: Network,
+    version: u64,
+}
+
+impl Policy {
+    /// Wraps a network that acts as policy `version`.
+    pub fn new(network: Network, version: u64) -> Self {
+        Self { network, version }
+    }
+
+    /// Rebuilds the network from weights bytes ([`headstart_policy::encode_weights`]); the
+    /// version inside the bytes must be `version`, the one the server published them as.
+    pub fn from_safetensors(version: u64, bytes: &[u8]) -> Result<Self, ActorError> {
+        let loaded = decode_weights(bytes, &Device::Cpu)?;
+        if loaded.policy_version != version {
+            return Err(ActorError::Weights(format!(
+                "published as version {version} but the safetensors header says {}",
+                loaded.policy_version
+            )));
+        }
+        let network = Network::new(&loaded.spec, &loaded.tensors, &Device::Cpu)?;
+        Ok(Self::new(network, version))
+    }
+
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+
+    pub fn spec(&self) -> &ModelSpec {
+        self.network.spec()
+    }
+
+    pub fn network(&self) -> &Network {
+        &self.network
+    }
+
+    /// Checks that the network takes these envs' observations and actions.
+    pub fn check_fits(&self, obs_len: usize, num_actions: usize) -> Result<(), ActorError> {
+        let spec = self.spec();
+        if spec.obs_len() != obs_len || spec.num_actions() != num_actions {
+            return Err(ActorError::Weights(format!(
+                "version {}: the model takes {}-byte observations and {} actions, the envs give {obs_len} and {num_actions}",
+                self.version,
+                spec.obs_len(),
+                spec.num_actions()
+            )));
+        }
+        Ok(())
+    }
+
+    /// One forward pass over the slot-major batch `obs`, then row `e`'s action drawn from
+    /// `rngs[e]` (so each slot's stream only depends on that slot).
+    pub fn act(&self, obs: &[u8], rngs: &mut [Pcg64]) -> Result<Act, ActorError> {
+        let out = self.network.forward(&self.network.obs_tensor(obs)?)?;
+        let logits: Vec<f32> = out
+            .logits
+            .flatten_all()
+            .map_err(headstart_policy::PolicyError::from)?
+            .to_vec1()
+            .map_err(headstart_policy::PolicyError::from)?;
+        let num_actions = self.spec().num_actions();
+        if logits.len() != rngs.len() * num_actions {
+            return Err(ActorError::Internal(format!(
+                "{} observations but {} slot generators",
+                logits.len() / num_actions.max(1),
+                rngs.len()
+            )));
+        }
+        let mut actions = Vec::with_capacity(rngs.len());
+        let mut log_probs = Vec::with_capacity(rngs.len());
+        for (row, rng) in logits.chunks_exact(num_actions).zip(rngs.iter_mut()) {
+            let sample = sample_actions(row, num_actions, rng)?;
+            actions.extend_from_slice(&sample.actions);
+            log_probs.extend_from_slice(&sample.log_probs);
+        }
+        let values = out
+            .values
+            .to_vec1()
+            .map_err(headstart_policy::PolicyError::from)?;
+        Ok(Act {
+            actions,
+            log_probs,
+            values,
+        })
+    }
+
+    /// V(s) of every observation in the slot-major batch `obs`.
+    pub fn values(&self, obs: &[u8]) -> Result<Vec<f32>, ActorError> {
+        let out = self.network.forward(&self.network.obs_tensor(obs)?)?;
+        Ok(out
+            .values
+            .to_vec1()
+            .map_err(headstart_policy::PolicyError::from)?)
+    }
+}

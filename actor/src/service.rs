@@ -1,0 +1,543 @@
+//! The actor process: connect, follow the weights, collect and send rollouts (or evaluate),
+//! heartbeat, and on any connection failure reconnect with exponential backoff. Shutdown is
+//! one CancellationToken (mini-redis style); a rollout in progress finishes first.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use headstart_proto::v1::{EpisodeBatch, Heartbeat, RolloutChunk, WatchWeightsRequest};
+use serde::Serialize;
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+use tonic::Code;
+
+use crate::client::{Client, connect};
+use crate::config::{ActorConfig, Role, SyncMode};
+use crate::env::{BoxedEnv, build_env};
+use crate::error::ActorError;
+use crate::evaluate::{Evaluation, evaluate};
+use crate::policy::Policy;
+use crate::rng::{eval_slot_rng, slot_rng};
+use crate::rollout::collect_rollout;
+use crate::slots::Slots;
+use crate::weights::Reassembler;
+
+/// What an actor did, returned when it stops.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct ActorReport {
+    /// Rollout chunks the server accepted.
+    pub rollouts: u64,
+    /// Env steps in those chunks (all envs).
+    pub frames: u64,
+    /// Finished episodes the server accepted.
+    pub episodes: u64,
+    /// Version of the last rollout or evaluation.
+    pub last_version: Option<u64>,
+    /// Successful connections (1 + reconnects).
+    pub connections: u64,
+    pub evaluations: Vec<Evaluation>,
+}
+
+/// Progress as it happens (the CLI prints each as one JSON line).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum ActorEvent {
+    Connected {
+        server: String,
+        connection: u64,
+    },
+    Disconnected {
+        error: String,
+        retry_in_ms: u64,
+    },
+    Weights {
+        version: u64,
+    },
+    /// A heartbeat the server acknowledged.
+    Heartbeat {
+        frames: u64,
+        policy_version: u64,
+        /// The newest version the server serves.
+        weights_version: u64,
+    },
+    Rollout {
+        policy_version: u64,
+        sequence: u64,
+        steps: u64,
+        episodes: usize,
+    },
+    Evaluation(Evaluation),
+}
+
+type Events = Option<mpsc::UnboundedSender<ActorEvent>>;
+
+fn emit(events: &Events, event: ActorEvent) {
+    if let Some(tx) = events {
+        let _ = tx.send(event);
+    }
+}
+
+/// Runs an actor until `shutdown` is cancelled or its `max_*` count is reached.
+pub async fn run(
+    config: ActorConfig,
+    shutdown: CancellationToken,
+) -> Result<ActorReport, ActorError> {
+    run_with_events(config, shutdown, None).await
+}
+
+/// [`run`], reporting progress on `events`.
+pub async fn run_with_events(
+    config: ActorConfig,
+    shutdown: CancellationToken,
+    events: Events,
+) -> Result<ActorReport, ActorError> {
+    config.validate()?;
+    let (mut env, info) = build_env(&config)?;
+    env.reset()?;
+    let seed = config.seed;
+    let make_rng = match config.role {
+        Role::Rollout { .. } => slot_rng,
+        Role::Evaluator { .. } => eval_slot_rng,
+    };
+    let slots = Slots::new(
+        info,
+        config.actor_id,
+        config.first_slot()?,
+        config.num_envs,
+        |slot| make_rng(seed, slot),
+    );
+    let (policies, _) = watch::channel(None);
+    let mut state = State {
+        worker: Some(Worker { env, slots }),
+        pending: Pending::default(),
+        last_version: None,
+        report: ActorReport::default(),
+        delay: config.backoff.initial,
+        initial_delay: config.backoff.initial,
+        progress: Arc::new(Progress::default()),
+    };
+    loop {
+        if shutdown.is_cancelled() {
+            break;
+        }
+        match session(&config, &shutdown, &events, &policies, &mut state).await? {
+            Exit::Done => break,
+            Exit::Retry(error) => {
+                let delay = state.delay;
+                tracing::warn!(%error, retry_in_ms = delay.as_millis() as u64, "buffer server unreachable");
+                emit(
+                    &events,
+                    ActorEvent::Disconnected {
+                        error: error.to_string(),
+                        retry_in_ms: delay.as_millis() as u64,
+                    },
+                );
+                tokio::select! {
+                    _ = tokio::time::sleep(delay) => {}
+                    _ = shutdown.cancelled() => break,
+                }
+                state.delay = (delay * 2).min(config.backoff.max);
+            }
+        }
+    }
+    Ok(state.report)
+}
+
+/// The envs and their slot state; moved onto a blocking thread for each rollout.
+struct Worker {
+    env: BoxedEnv,
+    slots: Slots,
+}
+
+/// Data collected but not yet accepted by the server (resent after a reconnect).
+#[derive(Default)]
+struct Pending {
+    episodes: Option<EpisodeBatch>,
+    chunk: Option<RolloutChunk>,
+}
+
+#[derive(Default)]
+struct Progress {
+    frames: AtomicU64,
+    version: AtomicU64,
+}
+
+struct State {
+    worker: Option<Worker>,
+    pending: Pending,
+    /// Version of the last rollout collected (or evaluation run).
+    last_version: Option<u64>,
+    report: ActorReport,
+    delay: Duration,
+    initial_delay: Duration,
+    progress: Arc<Progress>,
+}
+
+enum Exit {
+    Done,
+    Retry(ActorError),
+}
+
+/// Why a session ended early: worth reconnecting, or not.
+enum Failure {
+    Retry(ActorError),
+    Fatal(ActorError),
+}
+
+fn rpc_failure(call: &'static str, status: tonic::Status) -> Failure {
+    match status.code() {
+        Code::InvalidArgument
+        | Code::FailedPrecondition
+        | Code::Unauthenticated
+        | Code::PermissionDenied
+        | Code::Unimplemented
+        | Code::OutOfRange
+        | Code::NotFound
+        | Code::AlreadyExists
+        | Code::DataLoss => Failure::Fatal(ActorError::Rejected { call, status }),
+        _ => Failure::Retry(ActorError::Rejected { call, status }),
+    }
+}
+
+fn settle(failure: Failure) -> Result<Exit, ActorError> {
+    match failure {
+        Failure::Retry(error) => Ok(Exit::Retry(error)),
+        Failure::Fatal(error) => Err(error),
+    }
+}
+
+async fn session(
+    config: &ActorConfig,
+    shutdown: &CancellationToken,
+    events: &Events,
+    policies: &watch::Sender<Option<Arc<Policy>>>,
+    state: &mut State,
+) -> Result<Exit, ActorError> {
+    let client = tokio::select! {
+        client = connect(&config.server, config.token.as_deref()) => client,
+        _ = shutdown.cancelled() => return Ok(Exit::Done),
+    };
+    let client = match client {
+        Ok(client) => client,
+        Err(error @ ActorError::Connect { .. }) => return Ok(Exit::Retry(error)),
+        Err(error) => return Err(error),
+    };
+    state.report.connections += 1;
+    emit(
+        events,
+        ActorEvent::Connected {
+            server: config.server.clone(),
+            connection: state.report.connections,
+        },
+    );
+    let session = shutdown.child_token();
+    let _stop_tasks = session.clone().drop_guard();
+    let after = policies.borrow().as_ref().map_or(0, |p| p.version());
+    let mut watcher = tokio::spawn(follow_weights(
+        client.clone(),
+        after,
+        policies.clone(),
+        events.clone(),
+        session.clone(),
+    ));
+    let mut receiver = policies.subscribe();
+    match &config.role {
+        Role::Rollout {
+            steps,
+            max_rollouts,
+        } => {
+            tokio::spawn(heartbeats(
+                client.clone(),
+                config.actor_id,
+                config.heartbeat_interval,
+                Arc::clone(&state.progress),
+                events.clone(),
+                session.clone(),
+            ));
+            let limits = RolloutLimits {
+                steps: *steps,
+                max_rollouts: *max_rollouts,
+                mode: config.mode,
+            };
+            rollouts(
+                client,
+                limits,
+                shutdown,
+                events,
+                &mut receiver,
+                &mut watcher,
+                state,
+            )
+            .await
+        }
+        Role::Evaluator {
+            episodes_per_slot,
+            max_evaluations,
+            ..
+        } => {
+            evaluations(
+                *episodes_per_slot,
+                *max_evaluations,
+                shutdown,
+                events,
+                &mut receiver,
+                &mut watcher,
+                state,
+            )
+            .await
+        }
+    }
+}
+
+/// Follows `WatchWeights` and publishes every complete version on `policies`; returns why
+/// it stopped.
+async fn follow_weights(
+    mut client: Client,
+    after: u64,
+    policies: watch::Sender<Option<Arc<Policy>>>,
+    events: Events,
+    session: CancellationToken,
+) -> Failure {
+    let request = WatchWeightsRequest {
+        after_version: after,
+    };
+    let mut stream = tokio::select! {
+        reply = client.watch_weights(request) => match reply {
+            Ok(reply) => reply.into_inner(),
+            Err(status) => return rpc_failure("WatchWeights", status),
+        },
+        _ = session.cancelled() => return Failure::Retry(ActorError::Internal("session ended".into())),
+    };
+    let mut reassembler = Reassembler::default();
+    loop {
+        let message = tokio::select! {
+            message = stream.message() => message,
+            _ = session.cancelled() => return Failure::Retry(ActorError::Internal("session ended".into())),
+        };
+        let chunk = match message {
+            Ok(Some(chunk)) => chunk,
+            Ok(None) => {
+                return Failure::Retry(ActorError::Connect {
+                    address: "WatchWeights".into(),
+                    message: "the weights stream ended".into(),
+                });
+            }
+            Err(status) => return rpc_failure("WatchWeights", status),
+        };
+        let published = match reassembler.push(chunk) {
+            Ok(Some(published)) => published,
+            Ok(None) => continue,
+            Err(error) => return Failure::Fatal(error),
+        };
+        let built = tokio::task::spawn_blocking(move || {
+            Policy::from_safetensors(published.version, &published.safetensors)
+        })
+        .await;
+        match built {
+            Ok(Ok(policy)) => {
+                let version = policy.version();
+                tracing::debug!(version, "new weights");
+                policies.send_replace(Some(Arc::new(policy)));
+                emit(&events, ActorEvent::Weights { version });
+            }
+            Ok(Err(error)) => return Failure::Fatal(error),
+            Err(error) => return Failure::Fatal(error.into()),
+        }
+    }
+}
+
+async fn heartbeats(
+    mut client: Client,
+    actor_id: u32,
+    every: Duration,
+    progress: Arc<Progress>,
+    events: Events,
+    session: CancellationToken,
+) {
+    let mut ticks = tokio::time::interval(every);
+    loop {
+        tokio::select! {
+            _ = ticks.tick() => {}
+            _ = session.cancelled() => return,
+        }
+        let beat = Heartbeat {
+            actor_id,
+            frames: progress.frames.load(Ordering::Relaxed),
+            policy_version: progress.version.load(Ordering::Relaxed),
+        };
+        let (frames, policy_version) = (beat.frames, beat.policy_version);
+        match client.heartbeat(beat).await {
+            Ok(ack) => emit(
+                &events,
+                ActorEvent::Heartbeat {
+                    frames,
+                    policy_version,
+                    weights_version: ack.into_inner().weights_version,
+                },
+            ),
+            Err(status) => tracing::debug!(%status, "heartbeat failed"),
+        }
+    }
+}
+
+/// The newest policy, once there is one newer than `after` (any, when `after` is None);
+/// None on shutdown.
+async fn next_policy(
+    receiver: &mut watch::Receiver<Option<Arc<Policy>>>,
+    after: Option<u64>,
+    watcher: &mut JoinHandle<Failure>,
+    shutdown: &CancellationToken,
+) -> Result<Option<Arc<Policy>>, Failure> {
+    tokio::select! {
+        found = receiver.wait_for(|p| p.as_ref().is_some_and(|p| after.is_none_or(|v| p.version() > v))) => {
+            let policy = found.map_err(|_| Failure::Fatal(ActorError::Internal("weights channel closed".into())))?;
+            Ok(policy.clone())
+        }
+        failure = watcher => Err(failure.unwrap_or_else(|e| Failure::Fatal(e.into()))),
+        _ = shutdown.cancelled() => Ok(None),
+    }
+}
+
+struct RolloutLimits {
+    steps: usize,
+    max_rollouts: Option<u64>,
+    mode: SyncMode,
+}
+
+async fn rollouts(
+    mut client: Client,
+    limits: RolloutLimits,
+    shutdown: &CancellationToken,
+    events: &Events,
+    receiver: &mut watch::Receiver<Option<Arc<Policy>>>,
+    watcher: &mut JoinHandle<Failure>,
+    state: &mut State,
+) -> Result<Exit, ActorError> {
+    loop {
+        let mut sent_episodes = 0;
+        // Episodes first, so the demos table holds them before the learner's BC on this batch.
+        if let Some(batch) = state.pending.episodes.take() {
+            let count = batch.episodes.len() as u64;
+            tokio::select! {
+                reply = client.submit_episodes(batch.clone()) => if let Err(status) = reply {
+                    state.pending.episodes = Some(batch);
+                    return settle(rpc_failure("SubmitEpisodes", status));
+                },
+                _ = shutdown.cancelled() => return Ok(Exit::Done),
+            }
+            state.report.episodes += count;
+            sent_episodes = count as usize;
+        }
+        if let Some(chunk) = state.pending.chunk.take() {
+            tokio::select! {
+                reply = client.submit_rollouts(chunk.clone()) => if let Err(status) = reply {
+                    state.pending.chunk = Some(chunk);
+                    return settle(rpc_failure("SubmitRollouts", status));
+                },
+                _ = shutdown.cancelled() => return Ok(Exit::Done),
+            }
+            let steps = u64::from(chunk.num_steps) * chunk.env_slots.len() as u64;
+            state.report.rollouts += 1;
+            state.report.frames += steps;
+            state.report.last_version = Some(chunk.policy_version);
+            state
+                .progress
+                .frames
+                .store(state.report.frames, Ordering::Relaxed);
+            state.delay = state.initial_delay;
+            emit(
+                events,
+                ActorEvent::Rollout {
+                    policy_version: chunk.policy_version,
+                    sequence: chunk.sequence,
+                    steps,
+                    episodes: sent_episodes,
+                },
+            );
+            if limits
+                .max_rollouts
+                .is_some_and(|max| state.report.rollouts >= max)
+            {
+                return Ok(Exit::Done);
+            }
+        }
+        let after = match limits.mode {
+            SyncMode::Sync => state.last_version,
+            SyncMode::Async => None,
+        };
+        let policy = match next_policy(receiver, after, watcher, shutdown).await {
+            Ok(Some(policy)) => policy,
+            Ok(None) => return Ok(Exit::Done),
+            Err(failure) => return settle(failure),
+        };
+        state
+            .progress
+            .version
+            .store(policy.version(), Ordering::Relaxed);
+        let mut worker = state
+            .worker
+            .take()
+            .expect("the worker is home between rollouts");
+        let steps = limits.steps;
+        let (worker, collected) = tokio::task::spawn_blocking(move || {
+            let collected = collect_rollout(worker.env.as_mut(), &policy, &mut worker.slots, steps);
+            (worker, collected)
+        })
+        .await?;
+        state.worker = Some(worker);
+        let collected = collected?;
+        state.last_version = Some(collected.chunk.policy_version);
+        if !collected.episodes.is_empty() {
+            state.pending.episodes = Some(EpisodeBatch {
+                episodes: collected.episodes,
+            });
+        }
+        state.pending.chunk = Some(collected.chunk);
+    }
+}
+
+async fn evaluations(
+    episodes_per_slot: usize,
+    max_evaluations: Option<u64>,
+    shutdown: &CancellationToken,
+    events: &Events,
+    receiver: &mut watch::Receiver<Option<Arc<Policy>>>,
+    watcher: &mut JoinHandle<Failure>,
+    state: &mut State,
+) -> Result<Exit, ActorError> {
+    loop {
+        let policy = match next_policy(receiver, state.last_version, watcher, shutdown).await {
+            Ok(Some(policy)) => policy,
+            Ok(None) => return Ok(Exit::Done),
+            Err(failure) => return settle(failure),
+        };
+        let mut worker = state
+            .worker
+            .take()
+            .expect("the worker is home between evaluations");
+        let (worker, evaluation) = tokio::task::spawn_blocking(move || {
+            let Worker { env, slots } = &mut worker;
+            let evaluation = evaluate(env.as_mut(), &policy, &mut slots.rngs, episodes_per_slot);
+            (worker, evaluation)
+        })
+        .await?;
+        state.worker = Some(worker);
+        let evaluation = evaluation?;
+        tracing::info!(
+            version = evaluation.policy_version,
+            mean_return = evaluation.mean_return,
+            success_rate = evaluation.success_rate,
+            "evaluated"
+        );
+        state.last_version = Some(evaluation.policy_version);
+        state.report.last_version = Some(evaluation.policy_version);
+        state.report.evaluations.push(evaluation.clone());
+        state.delay = state.initial_delay;
+        emit(events, ActorEvent::Evaluation(evaluation));
+        if max_evaluations.is_some_and(|max| state.report.evaluations.len() as u64 >= max) {
+            return Ok(Exit::Done);
+        }
+    }
+}

@@ -1,0 +1,314 @@
+//! The gRPC write paths over a real socket (server in-process, tonic client): every
+//! validation rule, all-or-nothing, 16 concurrent writers, auth, restart.
+
+mod common;
+
+use common::episode;
+use common::server::{connect, start, stats};
+use headstart_buffer_server::config::ServerConfig;
+use headstart_proto::v1::buffer_server_client::BufferServerClient;
+use headstart_proto::v1::{
+    Episode, EpisodeBatch, ObsDtype, RolloutChunk, SampleDemosRequest, StatsReply,
+};
+use tonic::Code;
+use tonic::transport::Channel;
+
+/// Each validation rule, one bad episode at index 1 behind a good one at index 0.
+fn bad_cases() -> Vec<(&'static str, Episode, &'static str)> {
+    let good = episode(1, &[1, 2, 3], 1.0);
+    let mut cases = Vec::new();
+    let mut e = good.clone();
+    e.env_id = "MiniGrid-Other-v0".into();
+    cases.push(("env id", e, "episode 1: env_id \"MiniGrid-Other-v0\""));
+    let mut e = good.clone();
+    e.env_id.clear();
+    cases.push(("empty env id", e, "episode 1: env_id is empty"));
+    let mut e = good.clone();
+    e.obs_spec.as_mut().unwrap().shape = vec![2];
+    cases.push(("obs shape", e, "episode 1: obs_spec.shape [2]"));
+    let mut e = good.clone();
+    e.obs_spec.as_mut().unwrap().dtype = ObsDtype::Unspecified as i32;
+    cases.push(("dtype", e, "episode 1: obs_spec.dtype"));
+    let mut e = good.clone();
+    e.obs_spec = None;
+    cases.push(("missing spec", e, "episode 1: obs_spec is missing"));
+    let mut e = good.clone();
+    e.actions = vec![0u8, 9, 0].into();
+    cases.push((
+        "action range",
+        e,
+        "episode 1, step 1: action 9 out of range 0..7",
+    ));
+    let mut e = good.clone();
+    e.rewards[2] = f32::NAN;
+    cases.push((
+        "finite rewards",
+        e,
+        "episode 1, step 2: reward NaN is not finite",
+    ));
+    let mut e = good.clone();
+    e.rewards.pop();
+    cases.push(("reward count", e, "episode 1: 2 rewards for 3 actions"));
+    let mut e = good.clone();
+    e.observations = vec![1u8, 2].into();
+    cases.push(("obs length", e, "episode 1: observations hold 2 bytes"));
+    let mut e = good.clone();
+    e.actions = Vec::new().into();
+    e.rewards.clear();
+    e.observations = Vec::new().into();
+    cases.push(("empty episode", e, "episode 1: no steps"));
+    cases.push((
+        "default message",
+        Episode::default(),
+        "episode 1: env_id is empty",
+    ));
+    let long: Vec<u8> = vec![1; 11];
+    cases.push((
+        "size limit",
+        episode(1, &long, 1.0),
+        "episode 1: 11 steps, more than the limit of 10",
+    ));
+    cases
+}
+
+#[tokio::test]
+async fn every_bad_input_is_rejected_whole_with_what_and_where() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig::default();
+    config.validation.max_episode_steps = 10;
+    let mut server = start(dir.path(), config).await;
+    let client = &mut server.client;
+    // Fix the schema with one accepted episode.
+    client
+        .submit_episodes(EpisodeBatch {
+            episodes: vec![episode(0, &[1, 2], 0.5)],
+        })
+        .await
+        .unwrap();
+    let before = stats(client).await;
+    for (rule, bad, message) in bad_cases() {
+        let batch = vec![episode(1, &[4, 5, 6], 1.0), bad];
+        let status = client
+            .submit_episodes(EpisodeBatch {
+                episodes: batch.clone(),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(status.code(), Code::InvalidArgument, "{rule}: {status:?}");
+        assert!(
+            status.message().contains(message),
+            "{rule}: {:?}",
+            status.message()
+        );
+        let status = client
+            .submit_demos(tokio_stream::iter(batch))
+            .await
+            .unwrap_err();
+        assert_eq!(
+            status.code(),
+            Code::InvalidArgument,
+            "{rule} (demos): {status:?}"
+        );
+        assert!(
+            status.message().contains(message),
+            "{rule} (demos): {:?}",
+            status.message()
+        );
+        assert_eq!(stats(client).await, before, "{rule} changed the table");
+    }
+    // Empty calls.
+    let status = client
+        .submit_episodes(EpisodeBatch::default())
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), Code::InvalidArgument);
+    let status = client
+        .submit_demos(tokio_stream::iter(Vec::<Episode>::new()))
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), Code::InvalidArgument);
+    let status = client
+        .submit_rollouts(RolloutChunk::default())
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), Code::InvalidArgument);
+    let status = client
+        .sample_demos(SampleDemosRequest {
+            batch_size: 0,
+            seed: 0,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), Code::InvalidArgument);
+    assert_eq!(stats(client).await, before);
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn sixteen_concurrent_writers_lose_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig::default();
+    config.demos.capacity = 1_000_000;
+    let mut server = start(dir.path(), config).await;
+    let mut writers = Vec::new();
+    for w in 0..16u64 {
+        let addr = server.addr.clone();
+        writers.push(tokio::spawn(async move {
+            let mut client = connect(&addr).await;
+            let mut rows = 0;
+            for call in 0..10u64 {
+                let level = w * 100 + call;
+                let obs: Vec<u8> = (0..(1 + call as u8)).collect();
+                rows += obs.len() as u64;
+                let demo = episode(level, &obs, 0.5);
+                if call % 2 == 0 {
+                    client
+                        .submit_demos(tokio_stream::iter(vec![demo]))
+                        .await
+                        .unwrap();
+                } else {
+                    client
+                        .submit_episodes(EpisodeBatch {
+                            episodes: vec![demo],
+                        })
+                        .await
+                        .unwrap();
+                }
+            }
+            rows
+        }));
+    }
+    let mut rows = 0;
+    for writer in writers {
+        rows += writer.await.unwrap();
+    }
+    let after = stats(&mut server.client).await;
+    assert_eq!(after.demo_episodes, 160);
+    assert_eq!(after.demo_rows, rows);
+    assert_eq!(after.demo_levels, 160);
+    server.stop().await;
+    // And all of it is still there after a restart.
+    let mut server = start(
+        dir.path(),
+        ServerConfig {
+            demos: after_config(),
+            ..ServerConfig::default()
+        },
+    )
+    .await;
+    assert_eq!(stats(&mut server.client).await.demo_rows, rows);
+    server.stop().await;
+}
+
+fn after_config() -> headstart_buffer_server::config::DemosConfig {
+    headstart_buffer_server::config::DemosConfig {
+        capacity: 1_000_000,
+        ..Default::default()
+    }
+}
+
+#[tokio::test]
+async fn write_rpcs_need_the_token_reads_do_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = ServerConfig {
+        auth_token: Some("s3cret".into()),
+        ..ServerConfig::default()
+    };
+    let mut server = start(dir.path(), config).await;
+    let status = server
+        .client
+        .submit_episodes(EpisodeBatch {
+            episodes: vec![episode(0, &[1], 1.0)],
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), Code::Unauthenticated);
+    let mut request = tonic::Request::new(EpisodeBatch {
+        episodes: vec![episode(0, &[1], 1.0)],
+    });
+    request
+        .metadata_mut()
+        .insert("authorization", "Bearer wrong".parse().unwrap());
+    assert_eq!(
+        server
+            .client
+            .submit_episodes(request)
+            .await
+            .unwrap_err()
+            .code(),
+        Code::Unauthenticated
+    );
+    let mut request = tonic::Request::new(EpisodeBatch {
+        episodes: vec![episode(0, &[1], 1.0)],
+    });
+    request
+        .metadata_mut()
+        .insert("authorization", "Bearer s3cret".parse().unwrap());
+    server.client.submit_episodes(request).await.unwrap();
+    assert_eq!(stats(&mut server.client).await.demo_episodes, 1);
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn restart_restores_table_counts_and_samples() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig::default();
+    config.demos.capacity = 8;
+    let mut server = start(dir.path(), config.clone()).await;
+    for level in 0..6u8 {
+        server
+            .client
+            .submit_episodes(EpisodeBatch {
+                episodes: vec![episode(
+                    u64::from(level),
+                    &[level, 1, level + 2],
+                    f32::from(level) / 10.0,
+                )],
+            })
+            .await
+            .unwrap();
+    }
+    let before = stats(&mut server.client).await;
+    let sample = |c: &mut BufferServerClient<Channel>| {
+        let mut c = c.clone();
+        async move {
+            c.sample_demos(SampleDemosRequest {
+                batch_size: 64,
+                seed: 11,
+            })
+            .await
+            .unwrap()
+            .into_inner()
+        }
+    };
+    let drawn = sample(&mut server.client).await;
+    assert_eq!(drawn.obs_spec.as_ref().unwrap().shape, [1]);
+    server.stop().await;
+    let mut server = start(dir.path(), config).await;
+    // The demos table and visit counts are durable (training progress is not).
+    let after = stats(&mut server.client).await;
+    let demos = |s: &StatsReply| {
+        (
+            s.demo_episodes,
+            s.demo_rows,
+            s.demo_levels,
+            s.demo_mean_return,
+            s.demo_mean_length,
+            s.distinct_observations,
+        )
+    };
+    assert_eq!(demos(&after), demos(&before));
+    assert_eq!(sample(&mut server.client).await, drawn);
+    // The schema survived too: another env id is still refused.
+    let mut other = episode(9, &[1], 1.0);
+    other.env_id = "MiniGrid-Other-v0".into();
+    let status = server
+        .client
+        .submit_episodes(EpisodeBatch {
+            episodes: vec![other],
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), Code::InvalidArgument);
+    server.stop().await;
+}

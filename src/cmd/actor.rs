@@ -1,0 +1,226 @@
+//! `headstart actor`: one actor process (actor crate). Steps `--envs` envs of `--task` with
+//! the latest weights from the buffer server and streams rollouts and episodes to it; with
+//! `--evaluator` it plays `--test-levels` instead and reports test return and success.
+//!
+//! Prints one JSON line per event on stdout: `started`, `connected`, `weights`, `rollout`,
+//! `evaluation`, `disconnected`, and `stopped` (with the report) after a clean shutdown
+//! (SIGINT/SIGTERM, or `--max-rollouts`/`--max-evaluations` reached).
+
+use std::io::Write;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use headstart_actor::{ActorConfig, ActorError, Backoff, Role, SyncMode};
+use headstart_envs::EnvError;
+use headstart_envs::minigrid::SeedRange;
+use serde_json::json;
+use tokio_util::sync::CancellationToken;
+
+use super::bad_input;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum ModeArg {
+    Sync,
+    Async,
+}
+
+#[derive(Args, Debug)]
+pub struct ActorArgs {
+    /// Buffer server address, `grpc://HOST:PORT`.
+    #[arg(long)]
+    pub server: String,
+    /// MiniGrid task id or alias (`O1Dlhb`), or `procgen:<game>`.
+    #[arg(long)]
+    pub task: String,
+    /// Envs this process steps.
+    #[arg(long, default_value_t = 1)]
+    pub envs: usize,
+    /// This actor's id (unique in the run).
+    #[arg(long, default_value_t = 0)]
+    pub actor_id: u32,
+    /// Global slot of the first env (default: actor id x envs).
+    #[arg(long)]
+    pub first_slot: Option<u32>,
+    /// Run seed (levels and actions derive from it and the global env slot).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Steps per env in one rollout chunk (the learner's steps_per_update / all envs).
+    #[arg(long, default_value_t = 128)]
+    pub steps: usize,
+    /// sync: wait for version v+1 after a rollout of v; async: act with the newest weights.
+    #[arg(long, value_enum, default_value = "sync")]
+    pub mode: ModeArg,
+    /// Training levels `A..B` (seeds A to B-1).
+    #[arg(long, default_value = "0..10000")]
+    pub train_levels: String,
+    /// Level RNG backend: numpy (minigrid 3.x) or gym021 (the paper's levels).
+    #[arg(long, default_value = "numpy")]
+    pub rng: String,
+    /// Action order: upstream (Farama) or paper.
+    #[arg(long, default_value = "upstream")]
+    pub action_order: String,
+    /// Evaluate on --test-levels instead of producing rollouts.
+    #[arg(long)]
+    pub evaluator: bool,
+    /// Test levels `A..B` of an evaluator (disjoint from --train-levels).
+    #[arg(long)]
+    pub test_levels: Option<String>,
+    /// Episodes per env and evaluation.
+    #[arg(long, default_value_t = 10)]
+    pub eval_episodes: usize,
+    /// Stop after this many accepted rollout chunks.
+    #[arg(long)]
+    pub max_rollouts: Option<u64>,
+    /// Stop after this many evaluations.
+    #[arg(long)]
+    pub max_evaluations: Option<u64>,
+    /// Milliseconds between heartbeats.
+    #[arg(long, default_value_t = 1000)]
+    pub heartbeat_ms: u64,
+    /// Longest reconnect delay in milliseconds (delays start at 100 ms and double).
+    #[arg(long, default_value_t = 5000)]
+    pub max_backoff_ms: u64,
+    /// Bearer token for the server's write calls.
+    #[arg(long, env = "HEADSTART_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+}
+
+/// `A..B` -> seeds A to B-1.
+fn parse_levels(flag: &str, text: &str) -> anyhow::Result<SeedRange> {
+    let parsed = text
+        .split_once("..")
+        .and_then(|(a, b)| Some((a.trim().parse::<u64>().ok()?, b.trim().parse::<u64>().ok()?)));
+    let Some((start, end)) = parsed else {
+        return Err(bad_input(format!("{flag} {text:?}: expected A..B")));
+    };
+    if end <= start {
+        return Err(bad_input(format!(
+            "{flag} {text:?}: B must be greater than A"
+        )));
+    }
+    SeedRange::new(start, end - start).map_err(|e| bad_input(format!("{flag}: {e}")))
+}
+
+fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
+    let mut config = ActorConfig::rollout(
+        &args.server,
+        &args.task,
+        args.envs,
+        args.actor_id,
+        args.seed,
+    );
+    config.first_slot = args.first_slot;
+    config.token = args.token.clone();
+    config.train_levels = parse_levels("--train-levels", &args.train_levels)?;
+    config.rng = args
+        .rng
+        .parse()
+        .map_err(|e: EnvError| bad_input(e.to_string()))?;
+    config.action_order = args
+        .action_order
+        .parse()
+        .map_err(|e: EnvError| bad_input(e.to_string()))?;
+    config.mode = match args.mode {
+        ModeArg::Sync => SyncMode::Sync,
+        ModeArg::Async => SyncMode::Async,
+    };
+    config.heartbeat_interval = Duration::from_millis(args.heartbeat_ms.max(1));
+    config.backoff = Backoff {
+        initial: Duration::from_millis(100),
+        max: Duration::from_millis(args.max_backoff_ms.max(100)),
+    };
+    config.role = if args.evaluator {
+        let Some(levels) = &args.test_levels else {
+            return Err(bad_input("--evaluator needs --test-levels A..B"));
+        };
+        Role::Evaluator {
+            test_levels: parse_levels("--test-levels", levels)?,
+            episodes_per_slot: args.eval_episodes,
+            max_evaluations: args.max_evaluations,
+        }
+    } else {
+        if args.test_levels.is_some() {
+            return Err(bad_input("--test-levels needs --evaluator"));
+        }
+        Role::Rollout {
+            steps: args.steps,
+            max_rollouts: args.max_rollouts,
+        }
+    };
+    config.validate().map_err(classify)?;
+    Ok(config)
+}
+
+/// Errors that mean the command line was wrong exit with code 2.
+fn classify(error: ActorError) -> anyhow::Error {
+    match &error {
+        ActorError::Config(_)
+        | ActorError::Address(_)
+        | ActorError::Env(EnvError::UnknownTask(_) | EnvError::InvalidOption { .. }) => {
+            bad_input(error.to_string())
+        }
+        _ => anyhow::Error::new(error),
+    }
+}
+
+pub fn run(args: ActorArgs) -> anyhow::Result<()> {
+    let config = config(&args)?;
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: no other thread exists yet (the runtime starts below), so nothing can
+        // read the environment concurrently. Actors run small batches; one thread is
+        // faster and several actors share a host (spec/rust-stack.md).
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    runtime.block_on(serve(config))
+}
+
+fn print(value: &serde_json::Value) {
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{value}");
+    let _ = out.flush();
+}
+
+async fn serve(config: ActorConfig) -> anyhow::Result<()> {
+    let shutdown = CancellationToken::new();
+    tokio::spawn(cancel_on_signal(shutdown.clone()));
+    let first_slot = config.first_slot().map_err(classify)?;
+    print(&json!({
+        "event": "started",
+        "actor_id": config.actor_id,
+        "task": config.task,
+        "env_slots": (first_slot..first_slot + config.num_envs as u32).collect::<Vec<_>>(),
+        "evaluator": matches!(config.role, Role::Evaluator { .. }),
+    }));
+    let (events, mut receiver) = tokio::sync::mpsc::unbounded_channel();
+    let printer = tokio::spawn(async move {
+        while let Some(event) = receiver.recv().await {
+            print(&serde_json::to_value(&event).unwrap_or_default());
+        }
+    });
+    let report = headstart_actor::run_with_events(config, shutdown, Some(events)).await;
+    printer.await.context("event printer")?;
+    let report = report.map_err(classify)?;
+    print(&json!({"event": "stopped", "report": report}));
+    Ok(())
+}
+
+async fn cancel_on_signal(shutdown: CancellationToken) {
+    let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+        Ok(term) => term,
+        Err(error) => {
+            tracing::error!(%error, "cannot install the SIGTERM handler");
+            return;
+        }
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+        _ = shutdown.cancelled() => {}
+    }
+    shutdown.cancel();
+}

@@ -1,0 +1,422 @@
+//! Run configuration: one TOML file per experiment (`configs/*.toml`), reproducing the
+//! paper's settings (spec/method.md 1-3). Every section is checked strictly
+//! (`deny_unknown_fields`), so a misspelt key is an error, not a silent default.
+//!
+//! ```toml
+//! name = "o1dlhb-pretrain3k-90"
+//! reproduces = "Pre-training 3k BC steps, O1Dlhb, 90% buffer"
+//! [env]       # task, level RNG, action order, training / test levels
+//! [demos]     # dataset, low-data subset, buffer ranking and population
+//! [learner]   # pre-training, concurrent BC, PPO preset and overrides
+//! [actors]    # how many, envs each, sync/async, seed, evaluator
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use headstart_envs::minigrid::{ActionOrder, RngKind, SeedRange, Task};
+use headstart_envs::procgen::{DistributionMode, Game};
+use serde::{Deserialize, Serialize};
+
+/// A whole experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Run name (`runs/<name>/`).
+    pub name: String,
+    /// The paper experiment this file reproduces.
+    pub reproduces: String,
+    pub env: EnvSection,
+    /// Offline demonstrations; absent for PPO only.
+    #[serde(default)]
+    pub demos: Option<DemosSection>,
+    pub learner: LearnerSection,
+    #[serde(default)]
+    pub actors: ActorsSection,
+}
+
+/// Seeds `start .. start + count`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Levels {
+    pub start: u64,
+    pub count: u64,
+}
+
+impl Levels {
+    pub fn range(self) -> Result<SeedRange, String> {
+        SeedRange::new(self.start, self.count).map_err(|e| e.to_string())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvSection {
+    /// MiniGrid id or alias (`O1Dlhb`, `MN12S10`), or `procgen:<game>`.
+    pub task: String,
+    /// MiniGrid level RNG: `numpy` (minigrid 3.x, the default) or `gym021` (the paper's levels).
+    #[serde(default)]
+    pub rng: Option<String>,
+    /// MiniGrid action numbering: `upstream` (the default) or `paper`.
+    #[serde(default)]
+    pub action_order: Option<String>,
+    /// Episode step limit when not the task's own (the paper's MN12S10 t_max = 480 run).
+    #[serde(default)]
+    pub max_steps: Option<u32>,
+    /// Procgen `distribution_mode` (`easy` in the paper).
+    #[serde(default)]
+    pub distribution_mode: Option<String>,
+    /// Training levels (MiniGrid 0..10,000; Procgen 0..200).
+    pub train_levels: Levels,
+    /// Held-out test levels (disjoint from the training levels).
+    #[serde(default)]
+    pub test_levels: Option<Levels>,
+}
+
+/// The demos table's ranking (buffer-server `demos.mode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Rank {
+    #[default]
+    Rapid,
+    Fifo,
+    /// Buffer_1ep: the best episode per level, no row cap.
+    OnePerLevel,
+}
+
+/// How a small demo set populates the table (paper, Appendix B).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fill {
+    /// Only the demos; online episodes fill the rest.
+    #[default]
+    AlmostEmpty,
+    /// Demos replicated at random up to the capacity.
+    Replicate,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DemosSection {
+    /// Dataset file (`docs/datasets.md`), relative to the working directory.
+    pub dataset: PathBuf,
+    /// Low-data runs: use only the first N trajectories (one per level in the paper).
+    #[serde(default)]
+    pub trajectories: Option<usize>,
+    /// Capacity in (s,a) rows.
+    #[serde(default = "default_capacity")]
+    pub capacity: usize,
+    #[serde(default)]
+    pub rank: Rank,
+    #[serde(default)]
+    pub fill: Fill,
+    /// RAPID weights of S_ext, S_local, S_global (paper MiniGrid 1, 0.1, 0.001; Procgen 1, 0, 0).
+    #[serde(default = "default_w0")]
+    pub w0: f64,
+    #[serde(default = "default_w1")]
+    pub w1: f64,
+    #[serde(default = "default_w2")]
+    pub w2: f64,
+}
+
+fn default_capacity() -> usize {
+    10_000
+}
+fn default_w0() -> f64 {
+    1.0
+}
+fn default_w1() -> f64 {
+    0.1
+}
+fn default_w2() -> f64 {
+    0.001
+}
+
+/// PPO values of the paper's Table A.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PpoPreset {
+    Minigrid,
+    Procgen,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnerSection {
+    /// BC steps on the demos before online RL (paper 0, 3,000 or 10,000).
+    #[serde(default)]
+    pub pretrain_steps: usize,
+    /// BC after every PPO update with online episodes ranked into the demos table (the
+    /// paper's concurrent IL); false = the demos only serve pre-training.
+    #[serde(default)]
+    pub concurrent: bool,
+    /// BC steps after each update when concurrent (paper 5).
+    #[serde(default = "default_bc_batches")]
+    pub bc_batches: usize,
+    /// Rows per BC step (paper 256).
+    #[serde(default = "default_bc_batch_size")]
+    pub bc_batch_size: usize,
+    /// Frames per PPO update over all envs (MiniGrid 2,048; Procgen 16,384).
+    pub steps_per_update: usize,
+    /// Frames to train for (MiniGrid 10M; Procgen 25M).
+    pub total_frames: u64,
+    pub ppo: PpoPreset,
+    /// Overrides of the preset.
+    #[serde(default)]
+    pub lr: Option<f64>,
+    #[serde(default)]
+    pub epochs: Option<usize>,
+    #[serde(default)]
+    pub minibatches: Option<usize>,
+    #[serde(default)]
+    pub gamma: Option<f64>,
+    /// Seeds parameter init, minibatch shuffles and BC sampling.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn default_bc_batches() -> usize {
+    5
+}
+fn default_bc_batch_size() -> usize {
+    256
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    #[default]
+    Sync,
+    Async,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActorsSection {
+    /// Actor processes.
+    #[serde(default = "one")]
+    pub count: usize,
+    /// Envs per actor (the paper: 1 env in total).
+    #[serde(default = "one")]
+    pub envs: usize,
+    #[serde(default)]
+    pub mode: Mode,
+    /// Run seed of levels and action sampling.
+    #[serde(default)]
+    pub seed: u64,
+    /// Evaluation episodes per new version on `env.test_levels` (0: no evaluator).
+    #[serde(default)]
+    pub eval_episodes: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+impl Default for ActorsSection {
+    fn default() -> Self {
+        Self {
+            count: 1,
+            envs: 1,
+            mode: Mode::Sync,
+            seed: 0,
+            eval_episodes: 0,
+        }
+    }
+}
+
+/// A file that cannot be read, parsed or run.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+}
+
+impl RunConfig {
+    /// Reads, parses and checks a TOML file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: shown.clone(),
+            source,
+        })?;
+        Self::parse(&text).map_err(|message| ConfigError::Invalid {
+            path: shown,
+            message,
+        })
+    }
+
+    /// Parses and checks TOML text.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let config: Self = toml::from_str(text).map_err(|e| e.to_string())?;
+        config.check()?;
+        Ok(config)
+    }
+
+    /// Consistency beyond the types.
+    pub fn check(&self) -> Result<(), String> {
+        let env = &self.env;
+        if env.task.starts_with("procgen:") {
+            Game::from_task_id(&env.task).map_err(|e| format!("env.task: {e}"))?;
+            if let Some(mode) = &env.distribution_mode {
+                mode.parse::<DistributionMode>()
+                    .map_err(|e| format!("env.distribution_mode: {e}"))?;
+            }
+            if env.rng.is_some() || env.action_order.is_some() {
+                return Err("env.rng / env.action_order: only MiniGrid tasks have them".into());
+            }
+        } else {
+            Task::from_id(&env.task).map_err(|e| format!("env.task: {e}"))?;
+            if let Some(rng) = &env.rng {
+                rng.parse::<RngKind>()
+                    .map_err(|e| format!("env.rng: {e}"))?;
+            }
+            if let Some(order) = &env.action_order {
+                order
+                    .parse::<ActionOrder>()
+                    .map_err(|e| format!("env.action_order: {e}"))?;
+            }
+            if env.distribution_mode.is_some() {
+                return Err("env.distribution_mode: only Procgen tasks have one".into());
+            }
+        }
+        let train = env
+            .train_levels
+            .range()
+            .map_err(|e| format!("env.train_levels: {e}"))?;
+        if let Some(test) = env.test_levels {
+            let test = test.range().map_err(|e| format!("env.test_levels: {e}"))?;
+            if train.overlaps(&test) {
+                return Err("env.test_levels overlap env.train_levels".into());
+            }
+        }
+        if env.max_steps == Some(0) {
+            return Err("env.max_steps: must be at least 1".into());
+        }
+        let learner = &self.learner;
+        match &self.demos {
+            None if learner.pretrain_steps > 0 || learner.concurrent => {
+                return Err(
+                    "learner.pretrain_steps / learner.concurrent need a [demos] section".into(),
+                );
+            }
+            Some(demos) => {
+                if demos.trajectories == Some(0) {
+                    return Err("demos.trajectories: must be at least 1".into());
+                }
+                if demos.capacity == 0 {
+                    return Err("demos.capacity: must be at least 1".into());
+                }
+                if [demos.w0, demos.w1, demos.w2]
+                    .iter()
+                    .any(|w| !w.is_finite())
+                {
+                    return Err("demos.w0/w1/w2: must be finite".into());
+                }
+                if learner.pretrain_steps == 0 && !learner.concurrent {
+                    return Err(
+                        "[demos] is unused: set learner.pretrain_steps or learner.concurrent"
+                            .into(),
+                    );
+                }
+            }
+            None => {}
+        }
+        if learner.bc_batch_size == 0 || learner.steps_per_update == 0 || learner.total_frames == 0
+        {
+            return Err(
+                "learner.bc_batch_size / steps_per_update / total_frames: must be at least 1"
+                    .into(),
+            );
+        }
+        let actors = &self.actors;
+        let envs = actors.count * actors.envs;
+        if envs == 0 {
+            return Err("actors.count and actors.envs: must be at least 1".into());
+        }
+        if !learner.steps_per_update.is_multiple_of(envs) {
+            return Err(format!(
+                "learner.steps_per_update {} is not a multiple of actors.count x actors.envs = {envs}",
+                learner.steps_per_update
+            ));
+        }
+        if actors.eval_episodes > 0 && env.test_levels.is_none() {
+            return Err("actors.eval_episodes needs env.test_levels".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"
+        name = "t"
+        reproduces = "test"
+        [env]
+        task = "O1Dlhb"
+        train_levels = { start = 0, count = 10000 }
+        [learner]
+        steps_per_update = 2048
+        total_frames = 10000000
+        ppo = "minigrid"
+    "#;
+
+    #[test]
+    fn every_file_in_configs_parses_and_checks() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+        files.sort();
+        assert!(files.len() >= 10, "configs/ holds {} files", files.len());
+        let mut names = std::collections::BTreeSet::new();
+        for file in &files {
+            let text = std::fs::read_to_string(file).unwrap();
+            assert!(
+                text.trim_start().starts_with('#'),
+                "{} must open with a comment naming the paper experiment",
+                file.display()
+            );
+            let config = RunConfig::load(file).unwrap_or_else(|e| panic!("{e}"));
+            assert!(
+                names.insert(config.name.clone()),
+                "duplicate name {}",
+                config.name
+            );
+        }
+    }
+
+    #[test]
+    fn defaults_are_the_papers_and_mistakes_are_refused() {
+        let config = RunConfig::parse(MINIMAL).unwrap();
+        assert_eq!(config.actors, ActorsSection::default());
+        assert!(config.demos.is_none());
+        assert_eq!(config.learner.bc_batches, 5);
+        assert_eq!(config.learner.bc_batch_size, 256);
+        // A misspelt key is an error, in any section.
+        let typo = MINIMAL.replace("total_frames", "total_frame");
+        assert!(RunConfig::parse(&typo).unwrap_err().contains("total_frame"));
+        let extra = format!("{MINIMAL}\n[actors]\nenvz = 2\n");
+        assert!(RunConfig::parse(&extra).is_err());
+        // Pre-training without demos, unknown tasks, overlapping test levels.
+        let pretrain = MINIMAL.replace("[learner]", "[learner]\npretrain_steps = 3000");
+        assert!(RunConfig::parse(&pretrain).unwrap_err().contains("[demos]"));
+        let task = MINIMAL.replace("O1Dlhb", "O9Zzz");
+        assert!(RunConfig::parse(&task).unwrap_err().contains("env.task"));
+        let overlap = MINIMAL.replace(
+            "train_levels = { start = 0, count = 10000 }",
+            "train_levels = { start = 0, count = 10000 }\ntest_levels = { start = 9000, count = 100 }",
+        );
+        assert!(RunConfig::parse(&overlap).unwrap_err().contains("overlap"));
+        let split = format!("{MINIMAL}\n[actors]\ncount = 3\n");
+        assert!(RunConfig::parse(&split).unwrap_err().contains("multiple"));
+    }
+}

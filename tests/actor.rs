@@ -1,0 +1,406 @@
+//! Actors as real processes against a real buffer server: `headstart buffer-server` plus
+//! `headstart actor` processes, with this test acting as the learner over gRPC (publish
+//! weights, take `NextRollout(v)`). Covers sync hand-over ordered by (actor, slot), chunks
+//! bit-identical to the in-process rollout core, `kill -9` of an actor and its rejoin, an
+//! actor started before its server, and an evaluator on test levels.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::Device;
+use headstart_actor::{ActorConfig, Slots, build_env, collect_rollout, slot_rng};
+use headstart_envs::minigrid::SeedRange;
+use headstart_policy::{ModelSpec, Params, encode_weights};
+use headstart_proto::MAX_MESSAGE_BYTES;
+use headstart_proto::v1::buffer_server_client::BufferServerClient;
+use headstart_proto::v1::{
+    NextRolloutRequest, RolloutBatch, StatsReply, StatsRequest, WeightsChunk,
+};
+use headstart_transport::probe::PeerProcess;
+use prost::Message;
+use rand::SeedableRng;
+use rand_pcg::Pcg64;
+use serde_json::Value;
+use tonic::transport::Channel;
+
+const EXE: &str = env!("CARGO_BIN_EXE_headstart");
+const TASK: &str = "MiniGrid-Empty-5x5-v0";
+const ENVS: usize = 2;
+const STEPS: usize = 16;
+const SEED: u64 = 3;
+
+/// A child process killed (SIGKILL) when dropped, so a failing test leaves nothing behind.
+struct Proc(PeerProcess);
+
+impl Proc {
+    fn spawn(args: &[&str]) -> Proc {
+        Proc(PeerProcess::spawn(Path::new(EXE), args).unwrap())
+    }
+
+    fn event(&mut self, event: &str) -> Value {
+        self.0.next_event(event).unwrap()
+    }
+
+    fn kill(&mut self) {
+        let _ = self.0.child.kill();
+        let _ = self.0.child.wait();
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+fn scratch(test: &str) -> PathBuf {
+    let dir =
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("actor-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn free_address() -> String {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    listener.local_addr().unwrap().to_string()
+}
+
+/// Starts a buffer server on `listen` and returns it with its `grpc://` address.
+fn server(dir: &Path, listen: &str) -> (Proc, String) {
+    let data = dir.join("data");
+    let mut server = Proc::spawn(&[
+        "buffer-server",
+        "--listen",
+        listen,
+        "--data-dir",
+        data.to_str().unwrap(),
+    ]);
+    let ready = server.event("ready");
+    let grpc = ready["grpc"].as_str().unwrap().to_owned();
+    (server, grpc)
+}
+
+fn actor(grpc: &str, actor_id: u32, extra: &[&str]) -> Proc {
+    let id = actor_id.to_string();
+    let envs = ENVS.to_string();
+    let steps = STEPS.to_string();
+    let seed = SEED.to_string();
+    let mut args = vec![
+        "actor",
+        "--server",
+        grpc,
+        "--task",
+        TASK,
+        "--envs",
+        &envs,
+        "--actor-id",
+        &id,
+        "--seed",
+        &seed,
+        "--steps",
+        &steps,
+        "--train-levels",
+        "0..50",
+        "--heartbeat-ms",
+        "200",
+    ];
+    args.extend_from_slice(extra);
+    Proc::spawn(&args)
+}
+
+/// The test's stand-in for the learner.
+struct Learner {
+    runtime: tokio::runtime::Runtime,
+    client: BufferServerClient<Channel>,
+    spec: ModelSpec,
+    params: Params,
+}
+
+impl Learner {
+    fn connect(grpc: &str) -> Learner {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let uri = grpc.replace("grpc://", "http://");
+        let client = runtime
+            .block_on(BufferServerClient::connect(uri))
+            .unwrap()
+            .max_decoding_message_size(MAX_MESSAGE_BYTES)
+            .max_encoding_message_size(MAX_MESSAGE_BYTES);
+        let spec = ModelSpec::minigrid();
+        let params = Params::init(&spec, &mut Pcg64::seed_from_u64(99), &Device::Cpu).unwrap();
+        Learner {
+            runtime,
+            client,
+            spec,
+            params,
+        }
+    }
+
+    fn weights(&self, version: u64) -> Vec<u8> {
+        encode_weights(&self.spec, version, &self.params.tensor_map()).unwrap()
+    }
+
+    /// Publishes `version` in 64 KiB chunks.
+    fn publish(&mut self, version: u64) {
+        let blob = self.weights(version);
+        let total_len = blob.len() as u64;
+        let chunks: Vec<WeightsChunk> = blob
+            .chunks(64 << 10)
+            .enumerate()
+            .map(|(i, data)| WeightsChunk {
+                version,
+                model_spec: (i == 0).then(|| headstart_proto::v1::ModelSpec {
+                    architecture: "minigrid-mlp".into(),
+                    ..Default::default()
+                }),
+                offset: (i * (64 << 10)) as u64,
+                total_len,
+                data: data.to_vec().into(),
+            })
+            .collect();
+        assert!(chunks.len() > 1, "the weights travel in several chunks");
+        let ack = self
+            .runtime
+            .block_on(self.client.publish_weights(tokio_stream::iter(chunks)))
+            .unwrap()
+            .into_inner();
+        assert_eq!(ack.version, version);
+    }
+
+    fn next_rollout(&mut self, version: u64, steps: usize) -> RolloutBatch {
+        let request = NextRolloutRequest {
+            version,
+            steps: steps as u32,
+            timeout_ms: 120_000,
+        };
+        self.runtime
+            .block_on(self.client.next_rollout(request))
+            .unwrap()
+            .into_inner()
+    }
+
+    fn stats(&mut self) -> StatsReply {
+        self.runtime
+            .block_on(self.client.stats(StatsRequest {}))
+            .unwrap()
+            .into_inner()
+    }
+}
+
+/// (actor, slots, num_steps, version, sequence) of every chunk.
+fn layout(batch: &RolloutBatch) -> Vec<(u32, Vec<u32>, u32, u64, u64)> {
+    batch
+        .chunks
+        .iter()
+        .map(|c| {
+            (
+                c.actor_id,
+                c.env_slots.clone(),
+                c.num_steps,
+                c.policy_version,
+                c.sequence,
+            )
+        })
+        .collect()
+}
+
+/// What actor `actor_id` must send for its first rollouts, computed in-process.
+fn expected_chunks(learner: &Learner, actor_id: u32, versions: &[u64]) -> Vec<Vec<u8>> {
+    let mut config = ActorConfig::rollout("grpc://127.0.0.1:1", TASK, ENVS, actor_id, SEED);
+    config.train_levels = SeedRange::new(0, 50).unwrap();
+    let (mut env, info) = build_env(&config).unwrap();
+    env.reset().unwrap();
+    let mut slots = Slots::new(info, actor_id, config.first_slot().unwrap(), ENVS, |slot| {
+        slot_rng(SEED, slot)
+    });
+    versions
+        .iter()
+        .map(|&v| {
+            let policy = headstart_actor::Policy::from_safetensors(v, &learner.weights(v)).unwrap();
+            collect_rollout(env.as_mut(), &policy, &mut slots, STEPS)
+                .unwrap()
+                .chunk
+                .encode_to_vec()
+        })
+        .collect()
+}
+
+#[test]
+fn two_actors_feed_sync_batches_survive_a_kill_and_rejoin() {
+    let dir = scratch("sync");
+    let (_server, grpc) = server(&dir, "127.0.0.1:0");
+    let mut learner = Learner::connect(&grpc);
+    learner.publish(0);
+    let mut a0 = actor(&grpc, 0, &[]);
+    let mut a1 = actor(&grpc, 1, &[]);
+    let per_actor = ENVS * STEPS;
+
+    // v0: exactly both actors' steps, ordered by (actor, slot), bit-identical to the core.
+    let batch = learner.next_rollout(0, 2 * per_actor);
+    assert!(!batch.timed_out);
+    let s = STEPS as u32;
+    assert_eq!(
+        layout(&batch),
+        vec![(0, vec![0, 1], s, 0, 0), (1, vec![2, 3], s, 0, 0)]
+    );
+    let want0 = expected_chunks(&learner, 0, &[0, 1]);
+    let want1 = expected_chunks(&learner, 1, &[0, 1]);
+    assert_eq!(batch.chunks[0].encode_to_vec(), want0[0]);
+    assert_eq!(batch.chunks[1].encode_to_vec(), want1[0]);
+
+    // Sync: the actors wait for v1 and then send its rollout.
+    learner.publish(1);
+    let batch = learner.next_rollout(1, 2 * per_actor);
+    assert_eq!(
+        layout(&batch),
+        vec![(0, vec![0, 1], s, 1, 1), (1, vec![2, 3], s, 1, 1)]
+    );
+    assert_eq!(batch.chunks[0].encode_to_vec(), want0[1]);
+    assert_eq!(batch.chunks[1].encode_to_vec(), want1[1]);
+    assert_eq!(a0.event("rollout")["policy_version"], 0);
+
+    // kill -9 actor 1: actor 0 still delivers its share of v2.
+    a1.kill();
+    learner.publish(2);
+    let batch = learner.next_rollout(2, per_actor);
+    assert_eq!(layout(&batch), vec![(0, vec![0, 1], s, 2, 2)]);
+
+    // A restarted actor 1 joins at the newest version with a fresh sequence.
+    let mut a1 = actor(&grpc, 1, &[]);
+    assert_eq!(a1.event("weights")["version"], 2);
+    let batch = learner.next_rollout(2, per_actor);
+    assert_eq!(layout(&batch), vec![(1, vec![2, 3], s, 2, 0)]);
+    learner.publish(3);
+    let batch = learner.next_rollout(3, 2 * per_actor);
+    assert_eq!(
+        layout(&batch),
+        vec![(0, vec![0, 1], s, 3, 3), (1, vec![2, 3], s, 3, 1)]
+    );
+    // Heartbeats report the frames sent so far (wait for one sent after a rollout).
+    let beat = loop {
+        let beat = a1.event("heartbeat");
+        if beat["frames"].as_u64().unwrap() > 0 {
+            break beat;
+        }
+    };
+    assert_eq!(beat["weights_version"], 3);
+    let stats = learner.stats();
+    assert_eq!(stats.weights_version, 3);
+    assert!(stats.frames >= beat["frames"].as_u64().unwrap());
+    assert!(stats.actors_alive >= 1);
+    // Finished episodes went to the demos table (Empty-5x5 times out at 100 steps; the
+    // five rollouts above took 80 steps per env, so a random policy may not have ended one:
+    // only check that whatever the server holds is online data of this task).
+    assert!(stats.demo_rows >= stats.demo_episodes);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_actor_started_before_its_server_connects_once_it_is_up() {
+    let dir = scratch("early");
+    let listen = free_address();
+    let grpc = format!("grpc://{listen}");
+    let mut early = actor(&grpc, 0, &["--max-rollouts", "1"]);
+    // It retries with backoff while nothing listens.
+    let down = early.event("disconnected");
+    assert!(down["retry_in_ms"].as_u64().unwrap() >= 100, "{down}");
+    let (_server, grpc_up) = server(&dir, &listen);
+    assert_eq!(grpc_up, grpc);
+    let mut learner = Learner::connect(&grpc);
+    learner.publish(0);
+    let batch = learner.next_rollout(0, ENVS * STEPS);
+    assert_eq!(layout(&batch), vec![(0, vec![0, 1], STEPS as u32, 0, 0)]);
+    // --max-rollouts 1: it stops cleanly and reports what it sent.
+    let stopped = early.event("stopped");
+    assert_eq!(stopped["report"]["rollouts"], 1, "{stopped}");
+    assert_eq!(stopped["report"]["frames"], (ENVS * STEPS) as u64);
+    assert!(early.0.child.wait().unwrap().success());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn evaluator_reports_test_return_and_success_on_test_levels() {
+    let dir = scratch("eval");
+    let (_server, grpc) = server(&dir, "127.0.0.1:0");
+    let mut learner = Learner::connect(&grpc);
+    learner.publish(5);
+    let mut evaluator = actor(
+        &grpc,
+        9,
+        &[
+            "--evaluator",
+            "--test-levels",
+            "1000..1010",
+            "--eval-episodes",
+            "2",
+            "--max-evaluations",
+            "1",
+        ],
+    );
+    let evaluation = evaluator.event("evaluation");
+    assert_eq!(evaluation["policy_version"], 5);
+    assert_eq!(evaluation["episodes"], (2 * ENVS) as u64);
+    let levels = evaluation["levels"].as_array().unwrap();
+    assert_eq!(levels.len(), 2 * ENVS);
+    assert!(
+        levels
+            .iter()
+            .all(|l| (1000..1010).contains(&l.as_u64().unwrap())),
+        "{evaluation}"
+    );
+    let success = evaluation["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&success));
+    assert!(evaluation["mean_return"].as_f64().unwrap() >= 0.0);
+    evaluator.event("stopped");
+    assert!(evaluator.0.child.wait().unwrap().success());
+    // The evaluator sends nothing to the training tables.
+    assert_eq!(learner.stats().rollout_chunks_queued, 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_actor_arguments_exit_with_code_2() {
+    for args in [
+        &["--task", "NoSuchTask"][..],
+        &["--task", TASK, "--envs", "0"],
+        &["--task", TASK, "--evaluator", "--test-levels", "10..20"],
+        &["--task", TASK, "--train-levels", "5..5"],
+        &["--task", TASK, "--test-levels", "100000..100010"],
+    ] {
+        let mut full = vec!["actor", "--server", "grpc://127.0.0.1:1"];
+        full.extend_from_slice(args);
+        let out = std::process::Command::new(EXE)
+            .args(&full)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{full:?}: {out:?}");
+    }
+}
+
+#[test]
+fn actors_reconnect_after_the_server_is_killed_and_restarted() {
+    let dir = scratch("restart");
+    let listen = free_address();
+    let (mut server1, grpc) = server(&dir, &listen);
+    let mut learner = Learner::connect(&grpc);
+    learner.publish(0);
+    let mut a0 = actor(&grpc, 0, &[]);
+    assert_eq!(a0.event("connected")["connection"], 1);
+    let batch = learner.next_rollout(0, ENVS * STEPS);
+    assert_eq!(layout(&batch), vec![(0, vec![0, 1], STEPS as u32, 0, 0)]);
+
+    server1.kill();
+    let down = a0.event("disconnected");
+    assert!(down["retry_in_ms"].as_u64().unwrap() >= 100, "{down}");
+    let (_server2, grpc2) = server(&dir, &listen);
+    assert_eq!(grpc2, grpc);
+    let mut learner = Learner::connect(&grpc);
+    learner.publish(1);
+    // The actor comes back on its own, takes the new weights and continues its sequence.
+    assert_eq!(a0.event("connected")["connection"], 2);
+    let batch = learner.next_rollout(1, ENVS * STEPS);
+    assert_eq!(layout(&batch), vec![(0, vec![0, 1], STEPS as u32, 1, 1)]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
