@@ -40,6 +40,8 @@ enum Command {
     /// Run environments directly: replay actions on a level, benchmark stepping.
     #[command(subcommand)]
     Env(cmd::env::EnvCommand),
+    /// The learner role: NextRollout, PPO, BC from the demos table, publish v+1.
+    Learner(cmd::learner::LearnerArgs),
     /// Train a policy (`--serial`: vector env and learner in one process).
     Train(cmd::train::TrainArgs),
 }
@@ -53,6 +55,7 @@ fn main() -> ExitCode {
         Command::BufferServer(args) => cmd::buffer_server::run(args),
         Command::CheckConfig(args) => cmd::check_config::run(args),
         Command::Demos(command) => cmd::demos::run(command),
+        Command::Learner(args) => cmd::learner::run(args),
         Command::Env(command) => cmd::env::run(command),
         Command::Train(args) => cmd::train::run(args),
     };

@@ -443,3 +443,64 @@ fn cli_bad_input_exits_with_code_2() {
     assert_eq!(refused.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&refused.stderr).contains("episode 0: env_id"));
 }
+
+#[test]
+fn weights_reach_a_local_actor_over_shm() {
+    use headstart_proto::v1::{ModelSpec, WatchWeightsRequest, WeightsChunk};
+    use headstart_transport::{AnySubscriber, Subscriber};
+
+    let dir = scratch("shm-weights");
+    let server = Server::start(&dir.join("data"), &[]);
+    let grpc = server.grpc();
+    let name = format!("bs-weights-{}", std::process::id());
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    runtime.block_on(async {
+        let mut actor_side = AnySubscriber::bind(&format!("shm://{name}").parse().unwrap())
+            .await
+            .unwrap();
+        let mut client = headstart_buffer_server::client::connect(&grpc, None)
+            .await
+            .unwrap();
+        // The gRPC stream only registers the actor; it carries no messages.
+        let _registration = client
+            .watch_weights(WatchWeightsRequest {
+                after_version: 0,
+                shm_subscriber: name.clone(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        for version in 0..2u64 {
+            let blob: Vec<u8> = (0..2_300_000u64)
+                .map(|i| ((i * 7 + version) % 253) as u8)
+                .collect();
+            let chunks: Vec<WeightsChunk> = blob
+                .chunks(1 << 20)
+                .enumerate()
+                .map(|(i, data)| WeightsChunk {
+                    version,
+                    model_spec: (i == 0).then(|| ModelSpec {
+                        architecture: "minigrid-mlp".into(),
+                        ..ModelSpec::default()
+                    }),
+                    offset: (i << 20) as u64,
+                    total_len: blob.len() as u64,
+                    data: data.to_vec().into(),
+                })
+                .collect();
+            client
+                .publish_weights(tokio_stream::iter(chunks))
+                .await
+                .unwrap();
+            let mut received = Vec::new();
+            while received.len() < blob.len() {
+                let envelope = actor_side.recv().await.unwrap();
+                let chunk = WeightsChunk::decode(envelope.payload).unwrap();
+                assert_eq!(chunk.version, version);
+                assert_eq!(chunk.offset, received.len() as u64);
+                received.extend_from_slice(&chunk.data);
+            }
+            assert_eq!(received, blob);
+        }
+    });
+}

@@ -300,8 +300,10 @@ async fn follow_weights(
     events: Events,
     session: CancellationToken,
 ) -> Failure {
+    // Weights come on the stream (not over shared memory).
     let request = WatchWeightsRequest {
         after_version: after,
+        ..Default::default()
     };
     let mut stream = tokio::select! {
         reply = client.watch_weights(request) => match reply {

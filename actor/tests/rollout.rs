@@ -312,3 +312,24 @@ fn evaluator_plays_test_levels_only_and_is_reproducible() {
     };
     assert!(config.validate().is_err());
 }
+
+#[test]
+fn procgen_chunks_have_frame_shapes_and_repeat_per_seed() {
+    // The real game through procgen's libenv.so (from .venv or HEADSTART_PROCGEN_LIB).
+    let spec = ModelSpec::procgen();
+    let params = Params::init(&spec, &mut Pcg64::seed_from_u64(8), &Device::Cpu).unwrap();
+    let bytes = encode_weights(&spec, 2, &params.tensor_map()).unwrap();
+    let policy = Policy::from_safetensors(2, &bytes).unwrap();
+    let mut config = ActorConfig::rollout("grpc://127.0.0.1:1", "procgen:ninja", 2, 1, 4);
+    config.train_levels = SeedRange::new(0, 200).unwrap();
+    let chunk = || rollouts(&config, &policy, &[6]).remove(0).chunk;
+    let c = chunk();
+    assert_eq!(c.env_id, "procgen:ninja");
+    assert_eq!(c.env_slots, vec![2, 3]);
+    assert_eq!(c.obs_spec.as_ref().unwrap().shape, vec![64, 64, 3]);
+    assert_eq!(c.observations.len(), 6 * 2 * 64 * 64 * 3);
+    assert!(c.actions.iter().all(|&a| a < 15));
+    assert!(c.level_seeds.iter().all(|&s| s < 200));
+    assert_eq!(c.bootstrap_values.len(), 2);
+    assert_eq!(c.encode_to_vec(), chunk().encode_to_vec());
+}

@@ -269,10 +269,25 @@ impl BufferServer for BufferService {
         &self,
         request: Request<WatchWeightsRequest>,
     ) -> Result<Response<Self::WatchWeightsStream>, Status> {
-        let after = request.into_inner().after_version;
+        let request = request.into_inner();
+        let after = request.after_version;
         let mut latest = self.shared.weights.subscribe();
         let shutdown = self.shared.shutdown.clone();
         let (tx, rx) = mpsc::channel(4);
+        if !request.shm_subscriber.is_empty() {
+            let publisher = crate::shm::weights_publisher(&request.shm_subscriber)
+                .await
+                .map_err(|e| {
+                    Status::failed_precondition(format!(
+                        "shm_subscriber {:?}: {e}",
+                        request.shm_subscriber
+                    ))
+                })?;
+            tokio::spawn(crate::shm::send_weights(
+                publisher, latest, after, tx, shutdown,
+            ));
+            return Ok(Response::new(Box::pin(ReceiverStream::new(rx))));
+        }
         tokio::spawn(async move {
             // `after_version == 0` asks for whatever is served now, version 0 included.
             let mut sent: Option<u64> = (after > 0).then_some(after);

@@ -59,7 +59,10 @@ async fn weights_are_published_in_chunks_and_streamed_to_every_watcher() {
     for _ in 0..3 {
         let mut client = connect(&server.addr).await;
         let stream = client
-            .watch_weights(WatchWeightsRequest { after_version: 0 })
+            .watch_weights(WatchWeightsRequest {
+                after_version: 0,
+                ..Default::default()
+            })
             .await
             .unwrap()
             .into_inner();

@@ -3,14 +3,16 @@
 pub mod actor;
 pub mod bench;
 pub mod bench_buffer;
-pub mod buffer_server;
-pub mod check_config;
 pub mod bench_learner;
 pub mod bench_transport;
+pub mod buffer_server;
+pub mod check_config;
 pub mod demos;
 pub mod demos_server;
 pub mod env;
 pub mod env_procgen;
+pub mod learner;
+pub mod learner_batch;
 pub mod train;
 
 /// Marks an error as the user's input being wrong (exit code 2), as opposed to a failure
