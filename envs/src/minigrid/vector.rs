@@ -35,7 +35,6 @@ struct Slot {
 
 pub struct MiniGridVecEnv {
     slots: Vec<Slot>,
-    first_slot: usize,
     observations: Vec<u8>,
     final_observations: Vec<u8>,
     rewards: Vec<f32>,
@@ -72,7 +71,6 @@ impl MiniGridVecEnv {
         let n = config.num_envs;
         Ok(Self {
             slots,
-            first_slot: config.first_slot,
             observations: vec![0; n * IMAGE_BYTES],
             final_observations: vec![0; n * IMAGE_BYTES],
             rewards: vec![0.0; n],
@@ -171,7 +169,7 @@ impl VecEnv for MiniGridVecEnv {
                     final_observation.try_into().expect("slot-sized chunk");
                 slot.env.write_image(image);
                 self.finished.push(EpisodeRecord {
-                    env_index: self.first_slot + i,
+                    env_index: i,
                     level_seed: slot.level_seed,
                     episode_return: slot.episode_return,
                     length: slot.length,
