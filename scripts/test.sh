@@ -9,4 +9,12 @@ export HEADSTART_PYTHON="$PWD/.venv/bin/python"
 
 cargo fmt --all -- --check
 cargo build --workspace --all-targets --locked
+
+# The docker compose deployment, from the test build's binary, whenever an engine runs.
+if docker info >/dev/null 2>&1; then
+  HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" scripts/compose-test.sh
+else
+  echo "compose test skipped: no Docker engine answers 'docker info' on this machine"
+fi
+
 cargo nextest run --workspace --all-targets --locked --no-fail-fast

@@ -42,7 +42,11 @@ enum Command {
     Env(cmd::env::EnvCommand),
     /// The learner role: NextRollout, PPO, BC from the demos table, publish v+1.
     Learner(cmd::learner::LearnerArgs),
-    /// Train a policy (`--serial`: vector env and learner in one process).
+    /// Draw `curve.png` (return against frames) from run folders' metrics.jsonl.
+    Plot(cmd::plot::PlotArgs),
+    /// A live run at a glance from the buffer server's Stats (`--json`: one JSON line).
+    Status(cmd::status::StatusArgs),
+    /// Train a policy: buffer server + learner + actors from a run config (`--serial`: one process).
     Train(cmd::train::TrainArgs),
 }
 
@@ -57,6 +61,8 @@ fn main() -> ExitCode {
         Command::Demos(command) => cmd::demos::run(command),
         Command::Learner(args) => cmd::learner::run(args),
         Command::Env(command) => cmd::env::run(command),
+        Command::Plot(args) => cmd::plot::run(args),
+        Command::Status(args) => cmd::status::run(args),
         Command::Train(args) => cmd::train::run(args),
     };
     match result {

@@ -10,7 +10,6 @@ use std::time::Duration;
 use headstart_proto::v1::buffer_server_server::BufferServerServer;
 use headstart_proto::{FILE_DESCRIPTOR_SET, MAX_MESSAGE_BYTES};
 use tokio::net::TcpListener;
-use tokio_stream::wrappers::TcpListenerStream;
 use tokio_util::sync::CancellationToken;
 use tonic::service::interceptor::InterceptedService;
 
@@ -117,7 +116,7 @@ pub async fn serve(ready: Ready, listener: TcpListener) -> Result<(), ServerErro
         .add_service(reflection)
         .add_service(service)
         .serve_with_incoming_shutdown(
-            TcpListenerStream::new(listener),
+            headstart_transport::grpc::incoming(listener),
             shutdown.clone().cancelled_owned(),
         )
         .await;

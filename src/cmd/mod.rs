@@ -13,7 +13,10 @@ pub mod env;
 pub mod env_procgen;
 pub mod learner;
 pub mod learner_batch;
+pub mod plot;
+pub mod status;
 pub mod train;
+pub mod train_service;
 
 /// Marks an error as the user's input being wrong (exit code 2), as opposed to a failure
 /// while doing the work (exit code 1). Wrap it with `anyhow::Error::new(BadInput(..))` or

@@ -26,13 +26,22 @@ use super::bad_input;
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Run the env and the learner in this process (the only mode this command has so far).
+    /// Without --serial: a run config (`configs/*.toml`; default: O1Dlhb from the bundled bot
+    /// demos) and `section.key=value` overrides, run as buffer server + learner + actors.
+    pub inputs: Vec<String>,
+    /// Service mode: stop once the server's return_mean100 reaches this (default job: 0.8).
+    #[arg(long)]
+    pub target_return: Option<f64>,
+    /// Service mode: the buffer server's address (port 0: any free port).
+    #[arg(long, default_value = "127.0.0.1:0")]
+    pub listen: String,
+    /// Run the env and the learner in this process (no network).
     #[arg(long)]
     pub serial: bool,
     /// MiniGrid task id (`MiniGrid-DoorKey-5x5-v0`, `DoorKey-5x5`, or an alias like `O1Dlhb`)
-    /// or `procgen:<game>` (shared IMPALA network; CPU training of it is slow).
+    /// or `procgen:<game>` (shared IMPALA network; CPU training of it is slow). --serial only.
     #[arg(long)]
-    pub task: String,
+    pub task: Option<String>,
     /// Demonstration dataset (safetensors, `headstart demos ...`) for BC.
     #[arg(long)]
     pub demos: Option<PathBuf>,
@@ -91,16 +100,20 @@ enum Family {
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if !args.serial {
+        return super::train_service::run(args);
+    }
+    if !args.inputs.is_empty() {
         return Err(bad_input(
-            "only serial training exists so far: pass --serial",
+            "--serial takes flags only, not a config file or overrides",
         ));
     }
-    let family = if args.task.starts_with("procgen:") {
-        Family::Procgen(
-            Game::from_task_id(&args.task).map_err(|e| bad_input(format!("--task: {e}")))?,
-        )
+    let Some(task) = args.task.as_deref() else {
+        return Err(bad_input("--serial needs --task"));
+    };
+    let family = if task.starts_with("procgen:") {
+        Family::Procgen(Game::from_task_id(task).map_err(|e| bad_input(format!("--task: {e}")))?)
     } else {
-        Family::Minigrid(Task::from_id(&args.task).map_err(|e| bad_input(format!("--task: {e}")))?)
+        Family::Minigrid(Task::from_id(task).map_err(|e| bad_input(format!("--task: {e}")))?)
     };
     let rng_kind: RngKind = args
         .rng

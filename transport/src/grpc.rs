@@ -13,7 +13,7 @@ use headstart_proto::v1::transport_server::{Transport, TransportServer};
 use headstart_proto::v1::{Frame, PublishSummary};
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
-use tokio_stream::wrappers::{ReceiverStream, TcpListenerStream};
+use tokio_stream::wrappers::ReceiverStream;
 use tokio_util::sync::CancellationToken;
 use tonic::{Request, Response, Status, Streaming};
 
@@ -28,6 +28,14 @@ const STREAM_WINDOW: u32 = 4 << 20;
 const CONNECTION_WINDOW: u32 = 16 << 20;
 /// Messages a publisher queues locally before `send` waits.
 const PUBLISHER_QUEUE: usize = 8;
+
+/// The accepted connections of `listener`, with Nagle's algorithm off. tonic's
+/// `Server::builder().tcp_nodelay(..)` applies only to listeners tonic binds itself, not to
+/// a pre-bound one (which tests need, to bind port 0); without this, small replies wait for
+/// the peer's delayed ACK (measured: ~40 ms per unary call).
+pub fn incoming(listener: tokio::net::TcpListener) -> tonic::transport::server::TcpIncoming {
+    tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true))
+}
 
 /// Receives frames from any number of gRPC publishers.
 pub struct GrpcSubscriber {
@@ -60,9 +68,8 @@ impl GrpcSubscriber {
         .max_encoding_message_size(MAX_MESSAGE_BYTES + 1024);
         let stop = shutdown.clone();
         let server = tokio::spawn(async move {
-            let incoming = TcpListenerStream::new(listener);
+            let incoming = incoming(listener);
             let result = tonic::transport::Server::builder()
-                .tcp_nodelay(true)
                 .initial_stream_window_size(Some(STREAM_WINDOW))
                 .initial_connection_window_size(Some(CONNECTION_WINDOW))
                 .add_service(service)

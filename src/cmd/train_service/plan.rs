@@ -1,0 +1,185 @@
+//! The command lines of a run's roles, from its config: the buffer server's TOML, the
+//! learner, the rollout actors (global first slots `i x envs`, so the split of levels and
+//! action streams is the same on every run) and an optional evaluator.
+
+use std::fmt::Write;
+use std::path::Path;
+
+use crate::config::{Fill, Mode, Rank, RunConfig};
+
+/// The buffer server's `--config` file.
+pub fn server_toml(config: &RunConfig) -> String {
+    let mut text = String::new();
+    if let Some(demos) = &config.demos {
+        let mode = match demos.rank {
+            Rank::Rapid => "rapid",
+            Rank::Fifo => "fifo",
+            Rank::OnePerLevel => "one-per-level",
+        };
+        let fill = match demos.fill {
+            Fill::AlmostEmpty => "almost-empty",
+            Fill::Replicate => "replicate",
+        };
+        let _ = writeln!(text, "[demos]");
+        let _ = writeln!(text, "capacity = {}", demos.capacity);
+        let _ = writeln!(text, "mode = \"{mode}\"");
+        let _ = writeln!(text, "fill = \"{fill}\"");
+        let _ = writeln!(text, "w0 = {:?}", demos.w0);
+        let _ = writeln!(text, "w1 = {:?}", demos.w1);
+        let _ = writeln!(text, "w2 = {:?}", demos.w2);
+        let _ = writeln!(text, "seed = {}", config.actors.seed);
+    }
+    let mode = match config.actors.mode {
+        Mode::Sync => "sync",
+        Mode::Async => "async",
+    };
+    let _ = writeln!(text, "[rollouts]\nmode = \"{mode}\"");
+    text
+}
+
+pub fn server_args(listen: &str, data_dir: &Path, config_file: &Path) -> Vec<String> {
+    vec![
+        "buffer-server".into(),
+        "--listen".into(),
+        listen.into(),
+        "--data-dir".into(),
+        data_dir.display().to_string(),
+        "--config".into(),
+        config_file.display().to_string(),
+    ]
+}
+
+pub fn submit_args(dataset: &Path, grpc: &str) -> Vec<String> {
+    vec![
+        "demos".into(),
+        "submit".into(),
+        dataset.display().to_string(),
+        "--server".into(),
+        grpc.into(),
+    ]
+}
+
+pub fn learner_args(config: &RunConfig, grpc: &str) -> Vec<String> {
+    let learner = &config.learner;
+    let bc_batches = if learner.concurrent {
+        learner.bc_batches
+    } else {
+        0
+    };
+    let mut args: Vec<String> = vec![
+        "learner".into(),
+        "--server".into(),
+        grpc.into(),
+        "--task".into(),
+        config.env.task.clone(),
+        "--steps-per-update".into(),
+        learner.steps_per_update.to_string(),
+        "--max-frames".into(),
+        learner.total_frames.to_string(),
+        "--seed".into(),
+        learner.seed.to_string(),
+        "--pretrain-steps".into(),
+        learner.pretrain_steps.to_string(),
+        "--bc-batches".into(),
+        bc_batches.to_string(),
+        "--bc-batch-size".into(),
+        learner.bc_batch_size.to_string(),
+    ];
+    for (flag, value) in [
+        ("--lr", learner.lr.map(|v| v.to_string())),
+        ("--epochs", learner.epochs.map(|v| v.to_string())),
+        ("--minibatches", learner.minibatches.map(|v| v.to_string())),
+    ] {
+        if let Some(value) = value {
+            args.push(flag.into());
+            args.push(value);
+        }
+    }
+    args
+}
+
+fn env_args(config: &RunConfig, args: &mut Vec<String>) {
+    let env = &config.env;
+    args.push("--task".into());
+    args.push(env.task.clone());
+    for (flag, value) in [("--rng", &env.rng), ("--action-order", &env.action_order)] {
+        if let Some(value) = value {
+            args.push(flag.into());
+            args.push(value.clone());
+        }
+    }
+    args.push("--seed".into());
+    args.push(config.actors.seed.to_string());
+}
+
+/// Rollout actor `index` of `actors.count`.
+pub fn actor_args(config: &RunConfig, grpc: &str, index: usize) -> Vec<String> {
+    let actors = &config.actors;
+    let levels = config.env.train_levels;
+    let steps = config.learner.steps_per_update / (actors.count * actors.envs);
+    let mut args: Vec<String> = vec!["actor".into(), "--server".into(), grpc.into()];
+    env_args(config, &mut args);
+    args.extend([
+        "--envs".into(),
+        actors.envs.to_string(),
+        "--actor-id".into(),
+        index.to_string(),
+        "--first-slot".into(),
+        (index * actors.envs).to_string(),
+        "--steps".into(),
+        steps.to_string(),
+        "--mode".into(),
+        match actors.mode {
+            Mode::Sync => "sync".into(),
+            Mode::Async => "async".into(),
+        },
+        "--train-levels".into(),
+        format!("{}..{}", levels.start, levels.start + levels.count),
+    ]);
+    args
+}
+
+/// The evaluator (actor id `actors.count`, one env), when `actors.eval_episodes > 0`.
+pub fn evaluator_args(config: &RunConfig, grpc: &str) -> Option<Vec<String>> {
+    let test = config.env.test_levels?;
+    if config.actors.eval_episodes == 0 {
+        return None;
+    }
+    let train = config.env.train_levels;
+    let mut args: Vec<String> = vec!["actor".into(), "--server".into(), grpc.into()];
+    env_args(config, &mut args);
+    let id = config.actors.count;
+    args.extend([
+        "--evaluator".into(),
+        "--actor-id".into(),
+        id.to_string(),
+        "--first-slot".into(),
+        (id * config.actors.envs).to_string(),
+        "--train-levels".into(),
+        format!("{}..{}", train.start, train.start + train.count),
+        "--test-levels".into(),
+        format!("{}..{}", test.start, test.start + test.count),
+        "--eval-episodes".into(),
+        config.actors.eval_episodes.to_string(),
+    ]);
+    Some(args)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn actors_split_the_slots_and_the_server_config_parses() {
+        let config = super::super::resolve::resolve(&[], None).unwrap().config;
+        let a1 = actor_args(&config, "grpc://x:1", 1);
+        let slot = a1.iter().position(|a| a == "--first-slot").unwrap();
+        assert_eq!(a1[slot + 1], "8");
+        let steps = a1.iter().position(|a| a == "--steps").unwrap();
+        assert_eq!(a1[steps + 1], "128");
+        let text = server_toml(&config);
+        let parsed: headstart_buffer_server::config::ServerConfig =
+            toml::from_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
+        parsed.check().unwrap();
+    }
+}

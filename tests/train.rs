@@ -1,0 +1,318 @@
+//! `headstart train CONFIG` as a service, as a real process tree: it spawns a buffer server,
+//! a learner and actors (this executable), writes the run folder, and stops everything.
+//! Covers a run to `total_frames` (metrics rows, curve.png, resolved config, no child left
+//! running), `kill -9` of an actor mid-run (it is restarted, frames keep advancing),
+//! `headstart status --json` against the live server, and a clean stop on SIGTERM.
+
+use std::io::{BufRead, BufReader, Lines};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdout, Command, Stdio};
+
+use serde_json::Value;
+
+const EXE: &str = env!("CARGO_BIN_EXE_headstart");
+
+fn scratch(test: &str) -> PathBuf {
+    let dir =
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("train-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// DoorKey-5x5, PPO only, 2 actors x 2 envs, 256 frames per update.
+fn write_config(dir: &Path, total_frames: u64) -> PathBuf {
+    let path = dir.join("run.toml");
+    std::fs::write(
+        &path,
+        format!(
+            r#"# test run
+name = "train-test"
+reproduces = "test"
+[env]
+task = "DoorKey-5x5"
+train_levels = {{ start = 0, count = 100 }}
+[learner]
+steps_per_update = 256
+total_frames = {total_frames}
+ppo = "minigrid"
+[actors]
+count = 2
+envs = 2
+"#
+        ),
+    )
+    .unwrap();
+    path
+}
+
+/// `headstart train` with stdout read line by line; SIGKILLed if the test fails early.
+struct Train {
+    child: Child,
+    lines: Lines<BufReader<ChildStdout>>,
+    pids: Vec<u32>,
+}
+
+impl Train {
+    fn spawn(args: &[&str]) -> Train {
+        let mut child = Command::new(EXE)
+            .arg("train")
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap();
+        let lines = BufReader::new(child.stdout.take().unwrap()).lines();
+        Train {
+            child,
+            lines,
+            pids: Vec::new(),
+        }
+    }
+
+    /// The next stdout line (every one is JSON); remembers the pids of spawned roles.
+    fn next(&mut self) -> Option<Value> {
+        let line = self.lines.next()?.unwrap();
+        let value: Value =
+            serde_json::from_str(&line).unwrap_or_else(|e| panic!("train printed {line:?}: {e}"));
+        if value["event"] == "spawned" {
+            self.pids.push(value["pid"].as_u64().unwrap() as u32);
+        }
+        Some(value)
+    }
+
+    fn until(&mut self, event: &str) -> Value {
+        loop {
+            let value = self
+                .next()
+                .unwrap_or_else(|| panic!("train exited before a {event:?} line"));
+            if value["event"] == event {
+                return value;
+            }
+        }
+    }
+
+    fn signal(&self, signal: libc::c_int) {
+        // SAFETY: plain syscall on our own child.
+        unsafe {
+            libc::kill(self.child.id() as libc::pid_t, signal);
+        }
+    }
+}
+
+impl Drop for Train {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A pid that still runs this executable (not a zombie, not a reused pid).
+fn still_running(pid: u32) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    let state = stat.rsplit(')').next().unwrap_or("").trim_start();
+    let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+    !state.starts_with('Z') && String::from_utf8_lossy(&cmdline).contains("headstart")
+}
+
+fn read_rows(path: &Path) -> Vec<Value> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn a_run_to_total_frames_leaves_its_folder_and_no_process() {
+    let dir = scratch("full");
+    let config = write_config(&dir, 2048);
+    let run_dir = dir.join("run");
+    let mut train = Train::spawn(&[
+        config.to_str().unwrap(),
+        "learner.seed=4",
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+    ]);
+    let stopped = train.until("stopped");
+    assert_eq!(stopped["reason"], "total_frames", "{stopped}");
+    assert_eq!(stopped["frames"], 2048);
+    assert!(train.child.wait().unwrap().success());
+    // Buffer server, learner and 2 actors, all gone.
+    assert_eq!(train.pids.len(), 4, "{:?}", train.pids);
+    for &pid in &train.pids {
+        assert!(!still_running(pid), "child {pid} is still running");
+    }
+
+    let rows = read_rows(&run_dir.join("metrics.jsonl"));
+    assert_eq!(rows.len(), 8);
+    for (i, row) in rows.iter().enumerate() {
+        assert_eq!(row["update"], i as u64 + 1);
+        assert_eq!(row["frames"], 256 * (i as u64 + 1));
+        assert_eq!(row["chunks"], 2, "{row}");
+        assert!(row["actors_alive"].as_u64().unwrap() <= 2);
+        assert!(row["demos_rows"].is_u64());
+        assert!(row["return_mean100"].is_f64());
+    }
+    let png = std::fs::read(run_dir.join("curve.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    let resolved: toml::Table = std::fs::read_to_string(run_dir.join("config.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(resolved["env"]["task"].as_str(), Some("DoorKey-5x5"));
+    assert_eq!(resolved["learner"]["seed"].as_integer(), Some(4));
+    assert_eq!(resolved["actors"]["count"].as_integer(), Some(2));
+
+    // `headstart plot` redraws the curve from metrics.jsonl; a folder without one is refused.
+    std::fs::remove_file(run_dir.join("curve.png")).unwrap();
+    let out = Command::new(EXE)
+        .args(["plot", run_dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let printed: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(printed["points"], 8);
+    let png = std::fs::read(run_dir.join("curve.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    let out = Command::new(EXE)
+        .args(["plot", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+}
+
+#[test]
+fn a_killed_actor_is_restarted_and_training_goes_on_until_sigterm() {
+    let dir = scratch("kill");
+    let config = write_config(&dir, 256_000);
+    let run_dir = dir.join("run");
+    let mut train = Train::spawn(&[
+        config.to_str().unwrap(),
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+    ]);
+    let server = train.until("spawned");
+    assert_eq!(server["role"], "buffer-server");
+    let grpc = server["grpc"].as_str().unwrap().to_owned();
+    let mut victim = None;
+    while victim.is_none() {
+        let spawned = train.until("spawned");
+        if spawned["actor_id"] == 1 {
+            victim = spawned["pid"].as_u64();
+        }
+    }
+    let frames_at = |row: &Value| row["row"]["frames"].as_u64().unwrap();
+    let mut before = 0;
+    for _ in 0..2 {
+        before = frames_at(&train.until("update"));
+    }
+    // SAFETY: plain syscall on a process this test saw spawned.
+    unsafe {
+        libc::kill(victim.unwrap() as libc::pid_t, libc::SIGKILL);
+    }
+    let restarted = train.until("restarted");
+    assert_eq!(restarted["actor_id"], 1);
+    let respawned = train.until("spawned");
+    assert_eq!(respawned["actor_id"], 1);
+    // Training goes on: at least 4 more updates, frames advancing each time.
+    let mut last = before;
+    for _ in 0..4 {
+        let frames = frames_at(&train.until("update"));
+        assert!(frames > last, "{frames} after {last}");
+        last = frames;
+    }
+
+    let status = Command::new(EXE)
+        .args(["status", "--server", &grpc, "--json"])
+        .output()
+        .unwrap();
+    assert!(status.status.success());
+    let status: Value = serde_json::from_slice(&status.stdout).unwrap();
+    for key in ["frames", "version", "return_mean100", "actors_alive"] {
+        assert!(status[key].is_number(), "{key} in {status}");
+    }
+    assert!(status["version"].as_u64().unwrap() >= 6, "{status}");
+
+    train.signal(libc::SIGTERM);
+    let stopped = train.until("stopped");
+    assert_eq!(stopped["reason"], "signal", "{stopped}");
+    assert!(train.child.wait().unwrap().success());
+    assert_eq!(train.pids.len(), 5, "{:?}", train.pids);
+    for &pid in &train.pids {
+        assert!(!still_running(pid), "child {pid} is still running");
+    }
+    assert!(run_dir.join("curve.png").is_file());
+    assert!(read_rows(&run_dir.join("metrics.jsonl")).len() >= 6);
+}
+
+#[test]
+fn bad_configs_and_overrides_exit_with_code_2() {
+    let dir = scratch("bad");
+    let config = write_config(&dir, 2048);
+    for args in [
+        vec![config.to_str().unwrap(), "actors.count=3"],
+        vec![config.to_str().unwrap(), "learner.total_framez=1"],
+        vec!["/nonexistent/run.toml"],
+        vec!["--serial"],
+        vec!["--task", "DoorKey-5x5"],
+        vec![config.to_str().unwrap(), "--listen", "nowhere"],
+    ] {
+        let out = Command::new(EXE)
+            .arg("train")
+            .args(&args)
+            .args(["--run-dir", dir.join("never").to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {out:?}");
+    }
+    assert!(!dir.join("never").exists());
+    let out = Command::new(EXE)
+        .args(["status", "--server", "nohost", "--json"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+}
+
+/// The weights published after each update of a finished run.
+fn weights_sequence(config: &Path, run_dir: &Path, overrides: &[&str]) -> Vec<String> {
+    let mut train = Train::spawn(
+        &[
+            &[
+                config.to_str().unwrap(),
+                "--run-dir",
+                run_dir.to_str().unwrap(),
+            ][..],
+            overrides,
+        ]
+        .concat(),
+    );
+    assert_eq!(train.until("stopped")["reason"], "total_frames");
+    assert!(train.child.wait().unwrap().success());
+    read_rows(&run_dir.join("metrics.jsonl"))
+        .iter()
+        .map(|row| row["weights_sha256"].as_str().unwrap().to_owned())
+        .collect()
+}
+
+/// Sync PPO (no BC) is bit-identical run to run and across actor splits of the same global
+/// env slots: rollout batches are ordered by (actor, slot) and every slot's levels and
+/// actions derive from the run seed and its global slot.
+#[test]
+fn ppo_only_runs_are_bit_identical_across_actor_splits() {
+    let dir = scratch("determinism");
+    let config = write_config(&dir, 1024);
+    let first = weights_sequence(&config, &dir.join("a"), &[]);
+    assert_eq!(first.len(), 4);
+    assert_eq!(first, weights_sequence(&config, &dir.join("b"), &[]));
+    let split = weights_sequence(
+        &config,
+        &dir.join("c"),
+        &["actors.count=1", "actors.envs=4"],
+    );
+    assert_eq!(first, split);
+    let reseeded = weights_sequence(&config, &dir.join("d"), &["actors.seed=9"]);
+    assert_ne!(first[1..], reseeded[1..]);
+}
