@@ -262,7 +262,11 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
     print(&json!({"event": "connected", "server": args.server}));
     let mut learner = Learner::new(config.clone(), &Device::Cpu)?;
     if args.pretrain_steps > 0 {
-        let (back, loss) = bc_phase(&mut client, learner, args.pretrain_steps).await?;
+        let (back, loss) = tokio::select! {
+            pretrained = bc_phase(&mut client, learner, args.pretrain_steps) => pretrained?,
+            // Pre-training takes thousands of steps: a stop request must not wait for them.
+            _ = shutdown.cancelled() => return Ok(()),
+        };
         learner = back;
         let Some(loss) = loss else {
             anyhow::bail!(
