@@ -10,7 +10,7 @@
 //! takes bulk uplinks over shared memory ([`shm`]).
 
 pub mod auth;
-pub mod client;
+pub use headstart_proto::client;
 pub mod config;
 pub mod demos;
 pub mod persist;

@@ -1,8 +1,8 @@
-//! Connecting to a buffer server: `grpc://host:port` (or `host:port`, `http://host:port`)
+//! Connecting to a buffer server (the one client every role uses): `grpc://host:port` (or `host:port`, `http://host:port`)
 //! with the 64 MiB message limits on both directions, and an optional bearer token.
 
-use headstart_proto::MAX_MESSAGE_BYTES;
-use headstart_proto::v1::buffer_server_client::BufferServerClient;
+use crate::MAX_MESSAGE_BYTES;
+use crate::v1::buffer_server_client::BufferServerClient;
 use tonic::metadata::AsciiMetadataValue;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
