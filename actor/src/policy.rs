@@ -3,18 +3,10 @@
 //! batched over the actor's envs, with one seeded generator per env slot for sampling.
 
 use candle_core::Device;
-use headstart_policy::{ModelSpec, Network, decode_weights, sample_actions};
+use headstart_policy::{Act, ModelSpec, Network, decode_weights, sample_actions};
 use rand_pcg::Pcg64;
 
 use crate::error::ActorError;
-
-/// Actions, log-probabilities and values for one batch of observations.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Act {
-    pub actions: Vec<u8>,
-    pub log_probs: Vec<f32>,
-    pub values: Vec<f32>,
-}
 
 /// A network and the policy version it holds.
 #[derive(Clone)]
