@@ -30,6 +30,25 @@ pub struct Rollout {
 }
 
 impl Rollout {
+    /// An empty rollout of `num_steps` x `num_envs` steps, every column's capacity reserved.
+    pub fn with_capacity(num_steps: usize, num_envs: usize, obs_len: usize) -> Self {
+        let total = num_steps * num_envs;
+        Self {
+            num_steps,
+            num_envs,
+            obs_len,
+            obs: Vec::with_capacity(total * obs_len),
+            actions: Vec::with_capacity(total),
+            log_probs: Vec::with_capacity(total),
+            values: Vec::with_capacity(total),
+            rewards: Vec::with_capacity(total),
+            terminated: Vec::with_capacity(total),
+            truncated: Vec::with_capacity(total),
+            truncation_values: Vec::with_capacity(total),
+            last_values: Vec::with_capacity(num_envs),
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.num_steps * self.num_envs
     }
@@ -105,21 +124,7 @@ pub fn collect_rollout(
             net.spec().num_actions()
         )));
     }
-    let total = num_steps * n;
-    let mut r = Rollout {
-        num_steps,
-        num_envs: n,
-        obs_len,
-        obs: Vec::with_capacity(total * obs_len),
-        actions: Vec::with_capacity(total),
-        log_probs: Vec::with_capacity(total),
-        values: Vec::with_capacity(total),
-        rewards: Vec::with_capacity(total),
-        terminated: Vec::with_capacity(total),
-        truncated: Vec::with_capacity(total),
-        truncation_values: Vec::with_capacity(total),
-        last_values: Vec::new(),
-    };
+    let mut r = Rollout::with_capacity(num_steps, n, obs_len);
     for _ in 0..num_steps {
         let obs = env.observations();
         r.obs.extend_from_slice(obs);

@@ -26,21 +26,7 @@ pub fn rollout_from_batch(batch: &RolloutBatch, obs_len: usize) -> Result<Rollou
         )));
     }
     let num_envs: usize = batch.chunks.iter().map(|c| c.env_slots.len()).sum();
-    let total = num_steps * num_envs;
-    let mut r = Rollout {
-        num_steps,
-        num_envs,
-        obs_len,
-        obs: Vec::with_capacity(total * obs_len),
-        actions: Vec::with_capacity(total),
-        log_probs: Vec::with_capacity(total),
-        values: Vec::with_capacity(total),
-        rewards: Vec::with_capacity(total),
-        terminated: Vec::with_capacity(total),
-        truncated: Vec::with_capacity(total),
-        truncation_values: Vec::with_capacity(total),
-        last_values: Vec::with_capacity(num_envs),
-    };
+    let mut r = Rollout::with_capacity(num_steps, num_envs, obs_len);
     for c in &batch.chunks {
         let envs = c.env_slots.len();
         let n = num_steps * envs;
