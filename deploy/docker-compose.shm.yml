@@ -1,6 +1,9 @@
 # Shared-memory transport for actors on the buffer server's host, on top of
 # docker-compose.yml: select it with COMPOSE_FILE=docker-compose.yml:docker-compose.shm.yml
-# in deploy/.env (or -f twice). The containers share one IPC namespace (so one /dev/shm,
+# in deploy/.env (or -f twice). HEADSTART_SHM makes the buffer server bind the uplink
+# (`buffer-server --shm NAME`) and every actor send its episodes and rollout chunks there
+# (`actor --shm NAME`; heartbeats acknowledge them, weights and control stay on gRPC).
+# The containers share one IPC namespace (so one /dev/shm,
 # where the shm transport keeps its flock liveness files), one iceoryx2 directory
 # (/tmp/iceoryx2) and the host's pid namespace (iceoryx2 judges dead nodes by pid).
 # Actors on other hosts, and the learner, keep using gRPC. An actor joins the IPC namespace

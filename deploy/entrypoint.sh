@@ -117,6 +117,10 @@ actor | evaluator)
         extra=(--evaluator --test-levels "$TEST_LEVELS")
     fi
     first_slot=$((id * ENVS))
+    # The shm overlay sets HEADSTART_SHM: rollout actors then send episodes and chunks over
+    # the buffer server's shared-memory uplink (heartbeats acknowledge them; weights and
+    # control stay on gRPC). An evaluator sends no bulk data.
+    [[ $role == actor && -n ${HEADSTART_SHM:-} ]] && extra+=(--shm "$HEADSTART_SHM")
     echo "{\"event\":\"actor_id\",\"role\":\"$role\",\"actor_id\":$id,\"first_slot\":$first_slot,\"host\":\"$HOSTNAME\"}"
     exec "$BIN" actor --server "$SERVER" --task "$TASK" --envs "$ENVS" --actor-id "$id" \
         --first-slot "$first_slot" --seed "$SEED" --steps "$STEPS" --mode "$MODE" \

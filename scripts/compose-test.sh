@@ -9,6 +9,9 @@
 #   HEADSTART_BIN=target/debug/headstart scripts/compose-test.sh   # image from that binary
 #   TRANSPORT=shm scripts/compose-test.sh                          # with docker-compose.shm.yml
 #
+# With shm it also checks that the actors send over the server's shared-memory uplink (the
+# server's uplink ledger counts all 3 actors); with grpc, that nothing came over shm.
+#
 # Bounded: each wait has its own limit and the compose part stops after $TEST_LIMIT_S
 # (default 420 s; the image build before it is not counted). Always cleans up (trap).
 set -euo pipefail
@@ -97,7 +100,7 @@ step "actor ids: $ids"
 
 if [[ $TRANSPORT == shm ]]; then
     # The server's shm endpoint is up, and an actor container sees the same /dev/shm and
-    # iceoryx2 directory (the actor itself still sends over gRPC: no shm uplink yet).
+    # iceoryx2 directory (that the actors really send over it is checked below).
     compose logs --no-color buffer-server | grep '"shm":"shm://' >/dev/null || fail "buffer server has no shm endpoint"
     a=$(compose ps -q actor | sed -n 1p) b=$(compose ps -q buffer-server)
     listing() { docker exec "$1" sh -c 'ls /dev/shm; ls /tmp/iceoryx2/services' | sort; }
@@ -113,6 +116,16 @@ f0=$(frames)
 wait_for 120 "frames advance again (> $f0)" frames_above "$f0"
 if compose exec -T learner headstart status --help >/dev/null 2>&1; then
     step "status in the learner container: $(status_json)"
+fi
+# shm: every actor's messages arrived over the uplink, whose ledger (next to the write-ahead
+# log) counts what the server applied per actor; over gRPC there is none.
+ledger_actors() { compose exec -T buffer-server sh -c 'cat /data/shm-uplink.ledger 2>/dev/null || true' | awk '$3 > 0 { print $1 }' | sort -n | tr '\n' ' '; }
+ledger_has() { (($(ledger_actors | wc -w) >= $1)); }
+if [[ $TRANSPORT == shm ]]; then
+    wait_for 60 "all 3 actors send over the shm uplink (server ledger)" ledger_has 3
+    step "ok: actors on the shm uplink: $(ledger_actors)"
+else
+    [[ -z $(ledger_actors) ]] || fail "gRPC transport, but the server applied shm uplink messages"
 fi
 
 # --- kill an actor ------------------------------------------------------------------------

@@ -10,9 +10,15 @@ export HEADSTART_PYTHON="$PWD/.venv/bin/python"
 cargo fmt --all -- --check
 cargo build --workspace --all-targets --locked
 
-# The docker compose deployment, from the test build's binary, whenever an engine runs.
+# The docker compose deployment, from the test build's binary, whenever an engine runs:
+# both transports, gRPC between containers, then the shared-memory uplink. Measured on the
+# 2-core machine: compose part 55 s (grpc) and 71 s (shm), plus one image build (~3 min when
+# the binary changed, seconds when cached).
 if docker info >/dev/null 2>&1; then
-  HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" scripts/compose-test.sh
+  for transport in grpc shm; do
+    TRANSPORT=$transport HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" \
+      scripts/compose-test.sh
+  done
 else
   echo "compose test skipped: no Docker engine answers 'docker info' on this machine"
 fi

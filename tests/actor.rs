@@ -2,7 +2,8 @@
 //! `headstart actor` processes, with this test acting as the learner over gRPC (publish
 //! weights, take `NextRollout(v)`). Covers sync hand-over ordered by (actor, slot), chunks
 //! bit-identical to the in-process rollout core, `kill -9` of an actor and its rejoin, an
-//! actor started before its server, and an evaluator on test levels.
+//! actor started before its server, and an evaluator on test levels; and the same actor
+//! over the server's shared-memory uplink (`--shm`), through a `kill -9` of the server.
 
 use std::path::{Path, PathBuf};
 
@@ -67,14 +68,21 @@ fn free_address() -> String {
 
 /// Starts a buffer server on `listen` and returns it with its `grpc://` address.
 fn server(dir: &Path, listen: &str) -> (Proc, String) {
+    server_with(dir, listen, &[])
+}
+
+/// [`server`] with extra arguments (`--shm NAME`).
+fn server_with(dir: &Path, listen: &str, extra: &[&str]) -> (Proc, String) {
     let data = dir.join("data");
-    let mut server = Proc::spawn(&[
+    let mut args = vec![
         "buffer-server",
         "--listen",
         listen,
         "--data-dir",
         data.to_str().unwrap(),
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    let mut server = Proc::spawn(&args);
     let ready = server.event("ready");
     let grpc = ready["grpc"].as_str().unwrap().to_owned();
     (server, grpc)
@@ -359,8 +367,22 @@ fn evaluator_reports_test_return_and_success_on_test_levels() {
     assert!(evaluation["mean_return"].as_f64().unwrap() >= 0.0);
     evaluator.event("stopped");
     assert!(evaluator.0.child.wait().unwrap().success());
-    // The evaluator sends nothing to the training tables.
-    assert_eq!(learner.stats().rollout_chunks_queued, 0);
+    // The evaluator sends nothing to the training tables, only its report (ReportEvaluation),
+    // which the server keeps for the learner's metrics rows.
+    let stats = learner.stats();
+    assert_eq!(stats.rollout_chunks_queued, 0);
+    let reported = stats.latest_evaluation.expect("the evaluator reported");
+    assert_eq!(reported.actor_id, 9);
+    assert_eq!(reported.policy_version, 5);
+    assert_eq!(reported.episodes, (2 * ENVS) as u64);
+    assert_eq!(
+        Some(reported.mean_return),
+        evaluation["mean_return"].as_f64()
+    );
+    assert_eq!(
+        Some(reported.success_rate),
+        evaluation["success_rate"].as_f64()
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -372,6 +394,7 @@ fn bad_actor_arguments_exit_with_code_2() {
         &["--task", TASK, "--evaluator", "--test-levels", "10..20"],
         &["--task", TASK, "--train-levels", "5..5"],
         &["--task", TASK, "--test-levels", "100000..100010"],
+        &["--task", TASK, "--shm", "shm://uplink"],
     ] {
         let mut full = vec!["actor", "--server", "grpc://127.0.0.1:1"];
         full.extend_from_slice(args);
@@ -534,4 +557,93 @@ fn a_sync_distributed_run_is_bitwise_reproducible() {
     let first = distributed_run("repro-c", 1, 2, "2");
     let second = distributed_run("repro-d", 1, 2, "2");
     assert_eq!(first, second);
+}
+
+/// A shm uplink name no other test or run on this host uses.
+fn shm_name(test: &str) -> String {
+    format!("hs-actor-{test}-{}", std::process::id())
+}
+
+#[test]
+fn an_actor_over_shm_sends_the_same_chunks_as_over_grpc() {
+    let dir = scratch("shm-sync");
+    let name = shm_name("sync");
+    let (_server, grpc) = server_with(&dir, "127.0.0.1:0", &["--shm", &name]);
+    let mut learner = Learner::connect(&grpc);
+    learner.publish(0);
+    let mut a0 = actor(&grpc, 0, &["--shm", &name, "--max-rollouts", "2"]);
+    let expected = expected_chunks(&learner, 0, &[0, 1]);
+    let batch = learner.next_rollout(0, ENVS * STEPS);
+    assert_eq!(layout(&batch), vec![(0, vec![0, 1], STEPS as u32, 0, 0)]);
+    assert_eq!(
+        batch.chunks[0].encode_to_vec(),
+        expected[0],
+        "bit-identical to gRPC"
+    );
+    learner.publish(1);
+    let batch = learner.next_rollout(1, ENVS * STEPS);
+    assert_eq!(layout(&batch), vec![(0, vec![0, 1], STEPS as u32, 1, 1)]);
+    assert_eq!(batch.chunks[0].encode_to_vec(), expected[1]);
+    // Acknowledged through heartbeats: the report counts both rollouts and every episode.
+    let stopped = a0.event("stopped");
+    assert_eq!(stopped["report"]["rollouts"], 2, "{stopped}");
+    assert_eq!(stopped["report"]["connections"], 1, "{stopped}");
+    let stats = learner.stats();
+    assert_eq!(
+        stopped["report"]["episodes"].as_u64().unwrap(),
+        stats.demo_episodes,
+        "{stopped} {stats:?}"
+    );
+    assert!(a0.0.child.wait().unwrap().success());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_actor_over_shm_loses_and_repeats_nothing_through_a_server_kill() {
+    let dir = scratch("shm-restart");
+    let name = shm_name("restart");
+    let listen = free_address();
+    // Async on both ends: the server puts online episodes into the table as they arrive
+    // (sync mode stages them for their version's commit), so its stats count them all.
+    let config = dir.join("server.toml");
+    std::fs::write(&config, "[rollouts]\nmode = \"async\"\n").unwrap();
+    let server_args = ["--shm", name.as_str(), "--config", config.to_str().unwrap()];
+    let (mut server1, grpc) = server_with(&dir, &listen, &server_args);
+    let mut learner = Learner::connect(&grpc);
+    learner.publish(0);
+    // Async: it streams rollout after rollout with version 0, never waiting for the learner.
+    let rollouts: u64 = 60;
+    let max = rollouts.to_string();
+    let mut a0 = actor(
+        &grpc,
+        0,
+        &["--shm", &name, "--mode", "async", "--max-rollouts", &max],
+    );
+    for _ in 0..10 {
+        a0.event("rollout");
+    }
+    // kill -9 while the actor streams; a new server on the same address, data dir and shm
+    // name restores the demos table from its log and the uplink ledger.
+    server1.kill();
+    a0.event("disconnected");
+    let (_server2, grpc2) = server_with(&dir, &listen, &server_args);
+    assert_eq!(grpc2, grpc);
+    assert_eq!(a0.event("connected")["connection"], 2);
+    let stopped = a0.event("stopped");
+    let report = &stopped["report"];
+    assert_eq!(report["rollouts"], rollouts, "{stopped}");
+    assert_eq!(
+        report["frames"],
+        rollouts * (ENVS * STEPS) as u64,
+        "{stopped}"
+    );
+    // Every episode the actor counts as accepted is in the table exactly once: none lost
+    // with the killed server, none applied twice by the resend after the restart.
+    let mut learner = Learner::connect(&grpc);
+    let stats = learner.stats();
+    let episodes = report["episodes"].as_u64().unwrap();
+    assert!(episodes > 0, "{stopped}");
+    assert_eq!(episodes, stats.demo_episodes, "{stopped} {stats:?}");
+    assert!(a0.0.child.wait().unwrap().success());
+    let _ = std::fs::remove_dir_all(&dir);
 }

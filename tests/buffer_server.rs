@@ -352,6 +352,7 @@ fn shm_uplink_ingests_and_metrics_report_it() {
                 kind: Some(Kind::Episodes(EpisodeBatch {
                     episodes: (0..5).map(|i| demo(batch * 10 + i, 8)).collect(),
                 })),
+                ..Default::default()
             };
             publisher
                 .send(message.encode_to_vec().into())
@@ -411,17 +412,33 @@ fn cli_bad_input_exits_with_code_2() {
         "--task",
         "DoorKey-5x5",
         "--episodes",
-        "2",
+        "3",
         "--out",
         file.to_str().unwrap(),
     ]));
-    json_out(&headstart(&[
+    // A low-data subset: more trajectories than the file holds is refused, changing nothing;
+    // then the first 2 go in.
+    let too_many = headstart(&[
         "demos",
         "submit",
         file.to_str().unwrap(),
         "--server",
         &server.grpc(),
+        "--trajectories",
+        "4",
+    ]);
+    assert_eq!(too_many.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&too_many.stderr).contains("holds only 3 episodes"));
+    let subset = json_out(&headstart(&[
+        "demos",
+        "submit",
+        file.to_str().unwrap(),
+        "--server",
+        &server.grpc(),
+        "--trajectories",
+        "2",
     ]));
+    assert_eq!(subset["accepted"], 2, "{subset}");
     let other = dir.join("other.safetensors");
     json_out(&headstart(&[
         "demos",

@@ -4,20 +4,16 @@
 //! running), `kill -9` of an actor mid-run (it is restarted, frames keep advancing),
 //! `headstart status --json` against the live server, and a clean stop on SIGTERM.
 
-use std::io::{BufRead, BufReader, Lines};
-use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdout, Command, Stdio};
+mod common;
 
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use common::{EXE, Train, read_rows, still_running};
 use serde_json::Value;
 
-const EXE: &str = env!("CARGO_BIN_EXE_headstart");
-
 fn scratch(test: &str) -> PathBuf {
-    let dir =
-        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("train-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::scratch("train", test)
 }
 
 /// DoorKey-5x5, PPO only, 2 actors x 2 envs, 256 frames per update.
@@ -44,85 +40,6 @@ envs = 2
     )
     .unwrap();
     path
-}
-
-/// `headstart train` with stdout read line by line; SIGKILLed if the test fails early.
-struct Train {
-    child: Child,
-    lines: Lines<BufReader<ChildStdout>>,
-    pids: Vec<u32>,
-}
-
-impl Train {
-    fn spawn(args: &[&str]) -> Train {
-        let mut child = Command::new(EXE)
-            .arg("train")
-            .args(args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap();
-        let lines = BufReader::new(child.stdout.take().unwrap()).lines();
-        Train {
-            child,
-            lines,
-            pids: Vec::new(),
-        }
-    }
-
-    /// The next stdout line (every one is JSON); remembers the pids of spawned roles.
-    fn next(&mut self) -> Option<Value> {
-        let line = self.lines.next()?.unwrap();
-        let value: Value =
-            serde_json::from_str(&line).unwrap_or_else(|e| panic!("train printed {line:?}: {e}"));
-        if value["event"] == "spawned" {
-            self.pids.push(value["pid"].as_u64().unwrap() as u32);
-        }
-        Some(value)
-    }
-
-    fn until(&mut self, event: &str) -> Value {
-        loop {
-            let value = self
-                .next()
-                .unwrap_or_else(|| panic!("train exited before a {event:?} line"));
-            if value["event"] == event {
-                return value;
-            }
-        }
-    }
-
-    fn signal(&self, signal: libc::c_int) {
-        // SAFETY: plain syscall on our own child.
-        unsafe {
-            libc::kill(self.child.id() as libc::pid_t, signal);
-        }
-    }
-}
-
-impl Drop for Train {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// A pid that still runs this executable (not a zombie, not a reused pid).
-fn still_running(pid: u32) -> bool {
-    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
-        return false;
-    };
-    let state = stat.rsplit(')').next().unwrap_or("").trim_start();
-    let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-    !state.starts_with('Z') && String::from_utf8_lossy(&cmdline).contains("headstart")
-}
-
-fn read_rows(path: &Path) -> Vec<Value> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
 }
 
 #[test]
@@ -158,10 +75,13 @@ fn a_run_to_total_frames_leaves_its_folder_and_no_process() {
     }
     let png = std::fs::read(run_dir.join("curve.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
-    let resolved: toml::Table = std::fs::read_to_string(run_dir.join("config.toml"))
-        .unwrap()
-        .parse()
-        .unwrap();
+    let resolved_text = std::fs::read_to_string(run_dir.join("config.toml")).unwrap();
+    // The transport is recorded as a comment, so the file still loads as a config.
+    assert!(
+        resolved_text.starts_with("# transport = shm (shm://headstart-"),
+        "{resolved_text}"
+    );
+    let resolved: toml::Table = resolved_text.parse().unwrap();
     assert_eq!(resolved["env"]["task"].as_str(), Some("DoorKey-5x5"));
     assert_eq!(resolved["learner"]["seed"].as_integer(), Some(4));
     assert_eq!(resolved["actors"]["count"].as_integer(), Some(2));
@@ -306,7 +226,13 @@ fn ppo_only_runs_are_bit_identical_across_actor_splits() {
     let config = write_config(&dir, 1024);
     let first = weights_sequence(&config, &dir.join("a"), &[]);
     assert_eq!(first.len(), 4);
-    assert_eq!(first, weights_sequence(&config, &dir.join("b"), &[]));
+    // The default uplink is shm; the same run over gRPC trains on the same batches.
+    assert_eq!(
+        first,
+        weights_sequence(&config, &dir.join("b"), &["--transport", "grpc"])
+    );
+    let header = std::fs::read_to_string(dir.join("b/config.toml")).unwrap();
+    assert!(header.starts_with("# transport = grpc"), "{header}");
     let split = weights_sequence(
         &config,
         &dir.join("c"),

@@ -4,6 +4,7 @@
 use std::time::Duration;
 
 use headstart_envs::minigrid::{ActionOrder, LevelSampler, RngKind, SeedRange};
+use headstart_envs::procgen::DistributionMode;
 
 use crate::error::ActorError;
 
@@ -57,6 +58,11 @@ pub struct ActorConfig {
     pub server: String,
     /// Bearer token for write calls, when the server wants one.
     pub token: Option<String>,
+    /// Send episodes and rollout chunks over the buffer server's shared-memory uplink
+    /// (`buffer-server --shm NAME`, same host) instead of SubmitEpisodes/SubmitRollouts;
+    /// connecting, heartbeats (which carry the uplink's acknowledgements) and weights stay
+    /// on gRPC. None: everything over gRPC.
+    pub shm: Option<String>,
     /// MiniGrid task id or alias (`O1Dlhb`), or `procgen:<game>`.
     pub task: String,
     /// Envs this process steps (K).
@@ -69,6 +75,10 @@ pub struct ActorConfig {
     /// MiniGrid level generator and action numbering.
     pub rng: RngKind,
     pub action_order: ActionOrder,
+    /// MiniGrid episode time limit instead of the task's (the paper's `max_steps`).
+    pub max_steps: Option<u32>,
+    /// Procgen level distribution instead of libenv's default (`easy`).
+    pub distribution_mode: Option<DistributionMode>,
     /// Training levels (MiniGrid seeds; Procgen `start_level`/`num_levels`).
     pub train_levels: SeedRange,
     pub mode: SyncMode,
@@ -83,6 +93,7 @@ impl ActorConfig {
         Self {
             server: server.to_owned(),
             token: None,
+            shm: None,
             task: task.to_owned(),
             num_envs,
             actor_id,
@@ -90,6 +101,8 @@ impl ActorConfig {
             seed,
             rng: RngKind::Numpy,
             action_order: ActionOrder::Upstream,
+            max_steps: None,
+            distribution_mode: None,
             train_levels: SeedRange {
                 start: 0,
                 count: 10_000,
@@ -133,6 +146,29 @@ impl ActorConfig {
             )));
         }
         crate::client::endpoint_uri(&self.server)?;
+        let procgen = self.task.starts_with("procgen:");
+        if procgen && self.max_steps.is_some() {
+            return Err(ActorError::Config(
+                "max steps: Procgen games end their own episodes; only MiniGrid tasks take one"
+                    .into(),
+            ));
+        }
+        if self.max_steps == Some(0) {
+            return Err(ActorError::Config("max steps: must be at least 1".into()));
+        }
+        if !procgen && self.distribution_mode.is_some() {
+            return Err(ActorError::Config(
+                "distribution mode: only Procgen tasks have one".into(),
+            ));
+        }
+        if let Some(name) = &self.shm {
+            // The same check `buffer-server --shm` makes: a plain name, no scheme or path.
+            if name.is_empty() || name.contains('/') {
+                return Err(ActorError::Config(format!(
+                    "shm {name:?}: expected the plain name the buffer server was given with --shm"
+                )));
+            }
+        }
         if self.backoff.initial.is_zero() || self.backoff.max < self.backoff.initial {
             return Err(ActorError::Config(
                 "backoff: initial must be > 0 and at most max".into(),

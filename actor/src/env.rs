@@ -20,6 +20,9 @@ pub fn build_env(config: &ActorConfig) -> Result<(BoxedEnv, EnvInfo), ActorError
     if config.task.starts_with("procgen:") {
         let game = Game::from_task_id(&config.task).map_err(headstart_envs::EnvError::from)?;
         let mut options = ProcgenOptions::new(game, config.num_envs);
+        if let Some(mode) = config.distribution_mode {
+            options.distribution_mode = mode;
+        }
         options.start_level = u32::try_from(levels.start)
             .map_err(|_| ActorError::Config(format!("level {} is past u32", levels.start)))?;
         options.num_levels = u32::try_from(levels.count)
@@ -35,7 +38,10 @@ pub fn build_env(config: &ActorConfig) -> Result<(BoxedEnv, EnvInfo), ActorError
         };
         return Ok((Box::new(env), info));
     }
-    let task = Task::from_id(&config.task)?;
+    let mut task = Task::from_id(&config.task)?;
+    if let Some(max_steps) = config.max_steps {
+        task = task.with_max_steps(max_steps)?;
+    }
     let env = MiniGridVecEnv::new(VecEnvConfig {
         task,
         rng_kind: config.rng,

@@ -22,6 +22,7 @@ pub mod rng;
 pub mod rollout;
 pub mod service;
 pub mod slots;
+pub mod uplink;
 pub mod weights;
 
 pub use config::{ActorConfig, Backoff, Role, SyncMode};

@@ -3,7 +3,7 @@
 //! batched over the actor's envs, with one seeded generator per env slot for sampling.
 
 use candle_core::Device;
-use headstart_policy::{Act, ModelSpec, Network, decode_weights, sample_actions};
+use headstart_policy::{Act, ModelSpec, Network, decode_weights};
 use rand_pcg::Pcg64;
 
 use crate::error::ActorError;
@@ -64,37 +64,7 @@ impl Policy {
     /// One forward pass over the slot-major batch `obs`, then row `e`'s action drawn from
     /// `rngs[e]` (so each slot's stream only depends on that slot).
     pub fn act(&self, obs: &[u8], rngs: &mut [Pcg64]) -> Result<Act, ActorError> {
-        let out = self.network.forward(&self.network.obs_tensor(obs)?)?;
-        let logits: Vec<f32> = out
-            .logits
-            .flatten_all()
-            .map_err(headstart_policy::PolicyError::from)?
-            .to_vec1()
-            .map_err(headstart_policy::PolicyError::from)?;
-        let num_actions = self.spec().num_actions();
-        if logits.len() != rngs.len() * num_actions {
-            return Err(ActorError::Internal(format!(
-                "{} observations but {} slot generators",
-                logits.len() / num_actions.max(1),
-                rngs.len()
-            )));
-        }
-        let mut actions = Vec::with_capacity(rngs.len());
-        let mut log_probs = Vec::with_capacity(rngs.len());
-        for (row, rng) in logits.chunks_exact(num_actions).zip(rngs.iter_mut()) {
-            let sample = sample_actions(row, num_actions, rng)?;
-            actions.extend_from_slice(&sample.actions);
-            log_probs.extend_from_slice(&sample.log_probs);
-        }
-        let values = out
-            .values
-            .to_vec1()
-            .map_err(headstart_policy::PolicyError::from)?;
-        Ok(Act {
-            actions,
-            log_probs,
-            values,
-        })
+        Ok(self.network.act_per_slot(obs, rngs)?)
     }
 
     /// V(s) of every observation in the slot-major batch `obs`.

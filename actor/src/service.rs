@@ -1,12 +1,21 @@
 //! The actor process: connect, follow the weights, collect and send rollouts (or evaluate),
 //! heartbeat, and on any connection failure reconnect with exponential backoff. Shutdown is
 //! one CancellationToken (mini-redis style); a rollout in progress finishes first.
+//!
+//! Rollouts and episodes go over gRPC (SubmitEpisodes, SubmitRollouts: the reply is the
+//! acknowledgement), or with `ActorConfig::shm` over the buffer server's shared-memory
+//! uplink, acknowledged through heartbeats ([`crate::uplink`]). Either way the episodes of
+//! a rollout go before its chunk, and data is kept until acknowledged and resent after a
+//! reconnect.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use headstart_proto::v1::{EpisodeBatch, Heartbeat, RolloutChunk, WatchWeightsRequest};
+use headstart_proto::v1::{
+    EpisodeBatch, EvaluationReport, Heartbeat, RolloutChunk, WatchWeightsRequest,
+};
+use headstart_transport::{AnyPublisher, Publisher};
 use serde::Serialize;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
@@ -22,6 +31,7 @@ use crate::policy::Policy;
 use crate::rng::{eval_slot_rng, slot_rng};
 use crate::rollout::collect_rollout;
 use crate::slots::Slots;
+use crate::uplink::{Outbox, Sent};
 use crate::weights::Reassembler;
 
 /// What an actor did, returned when it stops.
@@ -112,6 +122,10 @@ pub async fn run_with_events(
     let mut state = State {
         worker: Some(Worker { env, slots }),
         pending: Pending::default(),
+        outbox: config
+            .shm
+            .as_deref()
+            .map(|name| Outbox::new(name, config.actor_id)),
         last_version: None,
         report: ActorReport::default(),
         delay: config.backoff.initial,
@@ -166,7 +180,10 @@ struct Progress {
 
 struct State {
     worker: Option<Worker>,
+    /// gRPC uplink: the rollout not yet accepted.
     pending: Pending,
+    /// shm uplink: the messages not yet acknowledged (None: the uplink is gRPC).
+    outbox: Option<Outbox>,
     /// Version of the last rollout collected (or evaluation run).
     last_version: Option<u64>,
     report: ActorReport,
@@ -261,8 +278,16 @@ async fn session(
                 max_rollouts: *max_rollouts,
                 mode: config.mode,
             };
-            rollouts(
+            let mut publisher = match &state.outbox {
+                Some(outbox) => match outbox.connect(state.report.connections).await {
+                    Ok(publisher) => Some(publisher),
+                    Err(error) => return Ok(Exit::Retry(error)),
+                },
+                None => None,
+            };
+            let exit = rollouts(
                 client,
+                &mut publisher,
                 limits,
                 shutdown,
                 events,
@@ -270,7 +295,13 @@ async fn session(
                 &mut watcher,
                 state,
             )
-            .await
+            .await;
+            if let (Ok(Exit::Done), Some(publisher)) = (&exit, publisher) {
+                // Everything was acknowledged already; this only lets the subscriber
+                // release the publisher's slot at once.
+                let _ = tokio::time::timeout(Duration::from_secs(1), publisher.finish()).await;
+            }
+            exit
         }
         Role::Evaluator {
             episodes_per_slot,
@@ -278,6 +309,8 @@ async fn session(
             ..
         } => {
             evaluations(
+                client,
+                config.actor_id,
                 *episodes_per_slot,
                 *max_evaluations,
                 shutdown,
@@ -368,6 +401,8 @@ async fn heartbeats(
             actor_id,
             frames: progress.frames.load(Ordering::Relaxed),
             policy_version: progress.version.load(Ordering::Relaxed),
+            // Liveness only: the shm uplink asks for its acknowledgements itself.
+            uplink_session: 0,
         };
         let (frames, policy_version) = (beat.frames, beat.policy_version);
         match client.heartbeat(beat).await {
@@ -408,8 +443,140 @@ struct RolloutLimits {
     mode: SyncMode,
 }
 
+/// Counts an acknowledged rollout in the report (and its event); the episodes sent before
+/// it were counted on their own acknowledgement.
+fn account_rollout(
+    state: &mut State,
+    events: &Events,
+    policy_version: u64,
+    sequence: u64,
+    steps: u64,
+    episodes: u64,
+) {
+    state.report.rollouts += 1;
+    state.report.frames += steps;
+    state.report.last_version = Some(policy_version);
+    state
+        .progress
+        .frames
+        .store(state.report.frames, Ordering::Relaxed);
+    state.delay = state.initial_delay;
+    emit(
+        events,
+        ActorEvent::Rollout {
+            policy_version,
+            sequence,
+            steps,
+            episodes: episodes as usize,
+        },
+    );
+}
+
+/// How a session ends when a delivery fails or is cut short.
+type Ended = Result<Exit, ActorError>;
+
+/// Sends the pending rollout over gRPC, episodes first; each reply acknowledges its part.
+async fn submit_grpc(
+    client: &mut Client,
+    shutdown: &CancellationToken,
+    events: &Events,
+    state: &mut State,
+) -> Result<(), Ended> {
+    let mut sent_episodes = 0;
+    // Episodes first, so the demos table holds them before the learner's BC on this batch.
+    if let Some(batch) = state.pending.episodes.take() {
+        let count = batch.episodes.len() as u64;
+        tokio::select! {
+            reply = client.submit_episodes(batch.clone()) => if let Err(status) = reply {
+                state.pending.episodes = Some(batch);
+                return Err(settle(rpc_failure("SubmitEpisodes", status)));
+            },
+            _ = shutdown.cancelled() => return Err(Ok(Exit::Done)),
+        }
+        state.report.episodes += count;
+        sent_episodes = count;
+    }
+    if let Some(chunk) = state.pending.chunk.take() {
+        tokio::select! {
+            reply = client.submit_rollouts(chunk.clone()) => if let Err(status) = reply {
+                state.pending.chunk = Some(chunk);
+                return Err(settle(rpc_failure("SubmitRollouts", status)));
+            },
+            _ = shutdown.cancelled() => return Err(Ok(Exit::Done)),
+        }
+        let steps = u64::from(chunk.num_steps) * chunk.env_slots.len() as u64;
+        account_rollout(
+            state,
+            events,
+            chunk.policy_version,
+            chunk.sequence,
+            steps,
+            sent_episodes,
+        );
+    }
+    Ok(())
+}
+
+/// Sends what the outbox holds from `*next` on over shm, then waits until the server has
+/// acknowledged all of it (heartbeat polls), counting each acknowledged message.
+async fn submit_shm(
+    client: &mut Client,
+    publisher: &mut AnyPublisher,
+    next: &mut u64,
+    shutdown: &CancellationToken,
+    events: &Events,
+    state: &mut State,
+) -> Result<(), Ended> {
+    let mut outbox = state.outbox.take().expect("the shm uplink has an outbox");
+    let progress = crate::uplink::Progress {
+        frames: state.progress.frames.load(Ordering::Relaxed),
+        policy_version: state.progress.version.load(Ordering::Relaxed),
+    };
+    let mut acknowledged = Vec::new();
+    let delivered = tokio::select! {
+        delivered = async {
+            if *next == 0 {
+                // A new connection: skip what the server applied already (before a restart too).
+                acknowledged.extend(outbox.poll(client, progress).await?);
+            }
+            *next = outbox.send_from(publisher, *next).await?;
+            outbox.confirm(client, progress, |sent| acknowledged.push(sent)).await
+        } => delivered,
+        _ = shutdown.cancelled() => Ok(()),
+    };
+    state.outbox = Some(outbox);
+    for sent in acknowledged {
+        match sent {
+            Sent::Episodes { count } => state.report.episodes += count,
+            Sent::Rollout {
+                policy_version,
+                chunk_sequence,
+                steps,
+                episodes,
+            } => account_rollout(
+                state,
+                events,
+                policy_version,
+                chunk_sequence,
+                steps,
+                episodes,
+            ),
+        }
+    }
+    if shutdown.is_cancelled() {
+        return Err(Ok(Exit::Done));
+    }
+    delivered.map_err(|error| match error {
+        // The server refused a message for a reason a resend cannot fix.
+        ActorError::Rejected { .. } => Err(error),
+        error => Ok(Exit::Retry(error)),
+    })
+}
+
+#[allow(clippy::too_many_arguments)] // one session's state, borrowed for its lifetime
 async fn rollouts(
     mut client: Client,
+    publisher: &mut Option<AnyPublisher>,
     limits: RolloutLimits,
     shutdown: &CancellationToken,
     events: &Events,
@@ -417,53 +584,34 @@ async fn rollouts(
     watcher: &mut JoinHandle<Failure>,
     state: &mut State,
 ) -> Result<Exit, ActorError> {
+    // shm: a new connection asks what the server has applied, then resends the rest of the
+    // outbox from its oldest message; the server drops a resent message it has counted.
+    let mut next_shm = 0;
     loop {
-        let mut sent_episodes = 0;
-        // Episodes first, so the demos table holds them before the learner's BC on this batch.
-        if let Some(batch) = state.pending.episodes.take() {
-            let count = batch.episodes.len() as u64;
-            tokio::select! {
-                reply = client.submit_episodes(batch.clone()) => if let Err(status) = reply {
-                    state.pending.episodes = Some(batch);
-                    return settle(rpc_failure("SubmitEpisodes", status));
-                },
-                _ = shutdown.cancelled() => return Ok(Exit::Done),
+        let rollouts_before = state.report.rollouts;
+        let delivered = match publisher.as_mut() {
+            Some(publisher) => {
+                submit_shm(
+                    &mut client,
+                    publisher,
+                    &mut next_shm,
+                    shutdown,
+                    events,
+                    state,
+                )
+                .await
             }
-            state.report.episodes += count;
-            sent_episodes = count as usize;
+            None => submit_grpc(&mut client, shutdown, events, state).await,
+        };
+        if let Err(ended) = delivered {
+            return ended;
         }
-        if let Some(chunk) = state.pending.chunk.take() {
-            tokio::select! {
-                reply = client.submit_rollouts(chunk.clone()) => if let Err(status) = reply {
-                    state.pending.chunk = Some(chunk);
-                    return settle(rpc_failure("SubmitRollouts", status));
-                },
-                _ = shutdown.cancelled() => return Ok(Exit::Done),
-            }
-            let steps = u64::from(chunk.num_steps) * chunk.env_slots.len() as u64;
-            state.report.rollouts += 1;
-            state.report.frames += steps;
-            state.report.last_version = Some(chunk.policy_version);
-            state
-                .progress
-                .frames
-                .store(state.report.frames, Ordering::Relaxed);
-            state.delay = state.initial_delay;
-            emit(
-                events,
-                ActorEvent::Rollout {
-                    policy_version: chunk.policy_version,
-                    sequence: chunk.sequence,
-                    steps,
-                    episodes: sent_episodes,
-                },
-            );
-            if limits
+        if state.report.rollouts > rollouts_before
+            && limits
                 .max_rollouts
                 .is_some_and(|max| state.report.rollouts >= max)
-            {
-                return Ok(Exit::Done);
-            }
+        {
+            return Ok(Exit::Done);
         }
         let after = match limits.mode {
             SyncMode::Sync => state.last_version,
@@ -491,16 +639,25 @@ async fn rollouts(
         state.worker = Some(worker);
         let collected = collected?;
         state.last_version = Some(collected.chunk.policy_version);
-        if !collected.episodes.is_empty() {
-            state.pending.episodes = Some(EpisodeBatch {
-                episodes: collected.episodes,
-            });
+        let episodes = (!collected.episodes.is_empty()).then(|| EpisodeBatch {
+            episodes: collected.episodes,
+        });
+        match state.outbox.as_mut() {
+            Some(outbox) => outbox.push_rollout(episodes, collected.chunk),
+            None => {
+                state.pending.episodes = episodes;
+                state.pending.chunk = Some(collected.chunk);
+            }
         }
-        state.pending.chunk = Some(collected.chunk);
     }
 }
 
+/// Evaluates every new version and reports each result to the server (ReportEvaluation), so
+/// the learner's metrics rows carry `test_return`.
+#[allow(clippy::too_many_arguments)]
 async fn evaluations(
+    mut client: Client,
+    actor_id: u32,
     episodes_per_slot: usize,
     max_evaluations: Option<u64>,
     shutdown: &CancellationToken,
@@ -537,7 +694,28 @@ async fn evaluations(
         state.report.last_version = Some(evaluation.policy_version);
         state.report.evaluations.push(evaluation.clone());
         state.delay = state.initial_delay;
+        let report = EvaluationReport {
+            actor_id,
+            policy_version: evaluation.policy_version,
+            episodes: evaluation.episodes as u64,
+            mean_return: evaluation.mean_return,
+            success_rate: evaluation.success_rate,
+            mean_length: evaluation.mean_length,
+        };
         emit(events, ActorEvent::Evaluation(evaluation));
+        let reported = tokio::select! {
+            reply = client.report_evaluation(report) => reply,
+            _ = shutdown.cancelled() => return Ok(Exit::Done),
+        };
+        match reported {
+            Ok(_) => {}
+            // A server from before ReportEvaluation: the evaluation is still logged and printed.
+            Err(status) if status.code() == Code::Unimplemented => {
+                tracing::warn!(%status, "the server does not take evaluation reports");
+            }
+            // This version's report is lost; the next version is reported after reconnecting.
+            Err(status) => return settle(rpc_failure("ReportEvaluation", status)),
+        }
         if max_evaluations.is_some_and(|max| state.report.evaluations.len() as u64 >= max) {
             return Ok(Exit::Done);
         }

@@ -4,7 +4,8 @@
 //! - `rollouts` ([`rollouts`]): on-policy chunks by policy version, sync or async;
 //! - `demos` ([`demos`], [`store`]): RAPID-ranked (s,a) rows with the global visit counts,
 //!   durable (write-ahead log + atomic snapshots, [`persist`]);
-//! - `weights` ([`weights`]): the latest policy, streamed to every actor.
+//! - `weights` ([`weights`]): the latest policy, streamed to every actor;
+//! - the actors' liveness and frames from their heartbeats ([`roster`]).
 //!
 //! [`server::run`] serves them over gRPC (plus health and reflection) and, optionally,
 //! takes bulk uplinks over shared memory ([`shm`]).
@@ -15,6 +16,7 @@ pub mod config;
 pub mod demos;
 pub mod persist;
 pub mod rollouts;
+pub mod roster;
 pub mod server;
 pub mod service;
 pub mod shm;

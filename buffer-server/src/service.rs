@@ -1,6 +1,6 @@
 //! The `headstart.v1.BufferServer` gRPC service over the shared tables.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -9,10 +9,10 @@ use std::time::{Duration, Instant};
 use futures::Stream;
 use headstart_proto::v1::buffer_server_server::BufferServer;
 use headstart_proto::v1::{
-    DemoBatch, Episode, EpisodeBatch, ExportDemosRequest, Heartbeat, HeartbeatAck,
-    NextRolloutRequest, ObsDtype, ObsSpec, PublishAck, RolloutBatch, RolloutChunk,
-    SampleDemosRequest, SnapshotReply, SnapshotRequest, StatsReply, StatsRequest, SubmitAck,
-    WatchWeightsRequest, WeightsChunk,
+    DemoBatch, Episode, EpisodeBatch, EvaluationAck, EvaluationReport, ExportDemosRequest,
+    Heartbeat, HeartbeatAck, NextRolloutRequest, ObsDtype, ObsSpec, PublishAck, RolloutBatch,
+    RolloutChunk, SampleDemosRequest, SnapshotReply, SnapshotRequest, StatsReply, StatsRequest,
+    SubmitAck, WatchWeightsRequest, WeightsChunk,
 };
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
@@ -20,9 +20,10 @@ use tokio_util::sync::CancellationToken;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::auth;
-use crate::config::ServerConfig;
-use crate::demos::{DemoTable, Origin, TableError};
+use crate::config::{RolloutMode, ServerConfig};
+use crate::demos::{DemoTable, InsertOutcome, Origin, TableError};
 use crate::rollouts::RolloutQueue;
+use crate::roster::Roster;
 use crate::store::{DemoStore, SubmitError};
 use crate::validate::ValidationError;
 use crate::weights::{self, Assembler, WeightsTable};
@@ -37,23 +38,31 @@ pub struct Shared {
     pub store: DemoStore,
     pub rollouts: RolloutQueue,
     pub weights: WeightsTable,
-    actors: Mutex<HashMap<u32, (Instant, u64)>>,
+    actors: Mutex<Roster>,
     online_returns: Mutex<VecDeque<f64>>,
+    /// The evaluator's report of the newest policy version (ReportEvaluation); not durable:
+    /// the evaluator reports again after the next version.
+    latest_evaluation: Mutex<Option<EvaluationReport>>,
     /// Episodes accepted since start (any path), for benchmarks and logs.
     pub accepted_episodes: AtomicU64,
+    /// What the shm uplink has applied of each actor's tagged messages (heartbeat acks).
+    pub uplink: crate::shm::UplinkLedger,
     pub shutdown: CancellationToken,
 }
 
 impl Shared {
     pub fn new(config: ServerConfig, store: DemoStore, shutdown: CancellationToken) -> Self {
+        let uplink = crate::shm::UplinkLedger::open(store.dir());
         Self {
             rollouts: RolloutQueue::new(config.rollouts.clone()),
             config,
             store,
             weights: WeightsTable::default(),
-            actors: Mutex::new(HashMap::new()),
+            actors: Mutex::new(Roster::default()),
             online_returns: Mutex::new(VecDeque::with_capacity(100)),
+            latest_evaluation: Mutex::new(None),
             accepted_episodes: AtomicU64::new(0),
+            uplink,
             shutdown,
         }
     }
@@ -68,7 +77,11 @@ impl Shared {
             .iter()
             .map(|e| e.rewards.iter().map(|&r| f64::from(r)).sum())
             .collect();
-        let ack = self.submit(batch.episodes, Origin::Online).await?;
+        let ack = if self.stages_online_episodes() {
+            self.stage(batch.episodes).await?
+        } else {
+            self.submit(batch.episodes, Origin::Online).await?
+        };
         let mut recent = self.online_returns.lock().expect("returns lock");
         for r in returns {
             if recent.len() == 100 {
@@ -79,13 +92,49 @@ impl Shared {
         Ok(ack)
     }
 
+    /// Sync mode, once a learner has published weights: online episodes wait for their
+    /// version's commit (arrival order across actors must not shape the table). Before any
+    /// weights there is no version cycle, and async mode keeps arrival order.
+    fn stages_online_episodes(&self) -> bool {
+        self.config.rollouts.mode == RolloutMode::Sync && self.weights.latest().is_some()
+    }
+
+    async fn stage(self: &Arc<Self>, episodes: Vec<Episode>) -> Result<SubmitAck, Status> {
+        self.store_episodes(move |store| store.stage(episodes))
+            .await
+    }
+
+    /// Sync mode: version `version`'s rollout batch was handed to the learner, so every
+    /// episode of that version is staged (an actor submits its episodes before its chunk);
+    /// they enter the table now, before the learner's BC for that version samples.
+    pub async fn commit_online_episodes(self: &Arc<Self>, version: u64) -> Result<(), Status> {
+        if self.config.rollouts.mode != RolloutMode::Sync {
+            return Ok(());
+        }
+        let shared = Arc::clone(self);
+        tokio::task::spawn_blocking(move || shared.store.commit_through(version))
+            .await
+            .map_err(|e| Status::internal(format!("commit task failed: {e}")))?
+            .map_err(submit_status)?;
+        Ok(())
+    }
+
     async fn submit(
         self: &Arc<Self>,
         episodes: Vec<Episode>,
         origin: Origin,
     ) -> Result<SubmitAck, Status> {
+        self.store_episodes(move |store| store.submit(episodes, origin))
+            .await
+    }
+
+    /// Runs a store write (it fsyncs) off the async threads and acknowledges what it took.
+    async fn store_episodes(
+        self: &Arc<Self>,
+        write: impl FnOnce(&DemoStore) -> Result<InsertOutcome, SubmitError> + Send + 'static,
+    ) -> Result<SubmitAck, Status> {
         let shared = Arc::clone(self);
-        let outcome = tokio::task::spawn_blocking(move || shared.store.submit(episodes, origin))
+        let outcome = tokio::task::spawn_blocking(move || write(&shared.store))
             .await
             .map_err(|e| Status::internal(format!("submit task failed: {e}")))?
             .map_err(submit_status)?;
@@ -182,6 +231,7 @@ impl BufferServer for BufferService {
                 &self.shared.shutdown,
             )
             .await;
+        self.shared.commit_online_episodes(request.version).await?;
         Ok(Response::new(batch))
     }
 
@@ -319,11 +369,7 @@ impl BufferServer for BufferService {
         let timeout = Duration::from_secs(self.shared.config.heartbeat_timeout_s);
         let (alive, frames) = {
             let actors = self.shared.actors.lock().expect("actors lock");
-            let alive = actors
-                .values()
-                .filter(|(at, _)| at.elapsed() <= timeout)
-                .count();
-            (alive as u32, actors.values().map(|&(_, f)| f).sum())
+            (actors.alive(timeout, Instant::now()), actors.frames())
         };
         let return_mean100 = {
             let recent = self.shared.online_returns.lock().expect("returns lock");
@@ -346,6 +392,12 @@ impl BufferServer for BufferService {
             actors_alive: alive,
             return_mean100,
             distinct_observations: demos.distinct_observations,
+            weights_served: self.shared.weights.latest().is_some(),
+            latest_evaluation: *self
+                .shared
+                .latest_evaluation
+                .lock()
+                .expect("evaluation lock"),
         }))
     }
 
@@ -390,13 +442,50 @@ impl BufferServer for BufferService {
         request: Request<Heartbeat>,
     ) -> Result<Response<HeartbeatAck>, Status> {
         let beat = request.into_inner();
-        self.shared
-            .actors
-            .lock()
-            .expect("actors lock")
-            .insert(beat.actor_id, (Instant::now(), beat.frames));
+        self.shared.actors.lock().expect("actors lock").beat(
+            beat.actor_id,
+            beat.frames,
+            Instant::now(),
+        );
+        // Actors on the shm uplink learn here what the server applied of their messages.
+        let (uplink_applied, uplink_rejected) = match beat.uplink_session {
+            0 => (0, None),
+            session => self.shared.uplink.acknowledged(beat.actor_id, session),
+        };
         Ok(Response::new(HeartbeatAck {
             weights_version: self.shared.weights.version(),
+            uplink_applied,
+            uplink_rejected: uplink_rejected.unwrap_or_default(),
+        }))
+    }
+
+    async fn report_evaluation(
+        &self,
+        request: Request<EvaluationReport>,
+    ) -> Result<Response<EvaluationAck>, Status> {
+        auth::require(&request)?;
+        let report = request.into_inner();
+        if !report.mean_return.is_finite() || !(0.0..=1.0).contains(&report.success_rate) {
+            return Err(Status::invalid_argument(format!(
+                "evaluation of version {}: mean_return {} must be finite and success_rate {} in 0..=1",
+                report.policy_version, report.mean_return, report.success_rate
+            )));
+        }
+        let mut latest = self
+            .shared
+            .latest_evaluation
+            .lock()
+            .expect("evaluation lock");
+        // A late report of an older version does not replace a newer one.
+        if latest
+            .as_ref()
+            .is_none_or(|held| report.policy_version >= held.policy_version)
+        {
+            *latest = Some(report);
+        }
+        let held = latest.as_ref().map_or(0, |r| r.policy_version);
+        Ok(Response::new(EvaluationAck {
+            latest_policy_version: held,
         }))
     }
 }

@@ -6,7 +6,13 @@
 //! visit counts) is fsynced to the log before the call returns; the table is then a pure
 //! function of (snapshot, log), so a restart rebuilds exactly what was acknowledged.
 //! The methods block (file I/O): call them from `spawn_blocking`.
+//!
+//! Sync runs stage online episodes ([`DemoStore::stage`]: logged and acknowledged, not yet
+//! in the table) and commit each policy version's episodes as one batch in canonical order
+//! ([`DemoStore::commit_through`], logged as a `Commit` record), so the table does not
+//! depend on which actor's call arrived first; replay and snapshots keep what is staged.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
@@ -14,7 +20,7 @@ use headstart_proto::v1::{Episode, EpisodeBatch};
 use prost::Message;
 
 use crate::config::DemosConfig;
-use crate::demos::{DemoStats, DemoTable, InsertOutcome, Origin, TableError};
+use crate::demos::{DemoStats, DemoTable, InsertOutcome, Origin, TableError, canonical_order};
 use crate::persist::PersistError;
 use crate::persist::snapshot::{self, Snapshot, StoredRecord};
 use crate::persist::wal::{RecordKind, Wal};
@@ -31,11 +37,51 @@ pub enum SubmitError {
     Persist(#[from] PersistError),
 }
 
-/// Held by writers: the log and the next sequence number.
+/// Held by writers: the log, the next sequence number and the staged online episodes.
 #[derive(Debug)]
 struct Writer {
     wal: Wal,
     next_seq: u64,
+    /// Sync mode: acknowledged online episodes not yet in the table, in arrival order.
+    staged: Vec<Episode>,
+}
+
+impl Writer {
+    /// Appends one record under the next sequence number (durable on return).
+    fn log(&mut self, kind: RecordKind, payload: &[u8]) -> Result<(), PersistError> {
+        self.wal.append(kind, self.next_seq, payload)?;
+        self.next_seq += 1;
+        Ok(())
+    }
+}
+
+/// Moves the staged episodes of versions `..= version` into `table`: one insertion per
+/// policy version, oldest first, each in [`canonical_order`].
+fn apply_commit(staged: &mut Vec<Episode>, version: u64, table: &mut DemoTable) -> InsertOutcome {
+    let mut by_version: BTreeMap<u64, Vec<Episode>> = BTreeMap::new();
+    let mut kept = Vec::new();
+    for episode in staged.drain(..) {
+        if episode.policy_version <= version {
+            by_version
+                .entry(episode.policy_version)
+                .or_default()
+                .push(episode);
+        } else {
+            kept.push(episode);
+        }
+    }
+    *staged = kept;
+    let mut total = InsertOutcome::default();
+    for (_, mut episodes) in by_version {
+        canonical_order(&mut episodes);
+        let outcome = table.insert(episodes, Origin::Online);
+        total.episodes += outcome.episodes;
+        total.rows += outcome.rows;
+        total.evicted += outcome.evicted;
+        total.replicas += outcome.replicas;
+        total.rescored += outcome.rescored;
+    }
+    total
 }
 
 #[derive(Debug)]
@@ -67,6 +113,7 @@ impl DemoStore {
         })?;
         let mut validator = validator;
         let mut recovery = Recovery::default();
+        let mut staged = Vec::new();
         let (mut table, mut next_seq) = match snapshot::read(dir)? {
             None => (DemoTable::new(config.clone()), 0),
             Some(snap) => {
@@ -78,6 +125,7 @@ impl DemoStore {
                     });
                 }
                 recovery.snapshot_episodes = snap.episodes.len() as u64;
+                staged = snap.staged;
                 let table = DemoTable::restore(
                     config.clone(),
                     snap.count_keys.into_iter().zip(snap.count_values),
@@ -108,11 +156,22 @@ impl DemoStore {
                     .to_string(),
                 reason,
             };
+            if record.kind == RecordKind::Commit {
+                let version: [u8; 8] = record.payload[..].try_into().map_err(|_| {
+                    corrupt(format!("record {}: a commit holds 8 bytes", record.seq))
+                })?;
+                apply_commit(&mut staged, u64::from_le_bytes(version), &mut table);
+                next_seq = record.seq + 1;
+                recovery.replayed_records += 1;
+                continue;
+            }
             let batch = EpisodeBatch::decode(&record.payload[..])
                 .map_err(|e| corrupt(format!("record {}: {e}", record.seq)))?;
             let origin = match record.kind {
                 RecordKind::Demos => Origin::Offline,
-                RecordKind::Episodes => Origin::Online,
+                RecordKind::Episodes | RecordKind::StagedEpisodes | RecordKind::Commit => {
+                    Origin::Online
+                }
             };
             let schema = validator
                 .check_episodes(&batch.episodes)
@@ -123,7 +182,11 @@ impl DemoStore {
                     record.seq
                 ))
             })?;
-            table.insert(batch.episodes, origin);
+            if record.kind == RecordKind::StagedEpisodes {
+                staged.extend(batch.episodes);
+            } else {
+                table.insert(batch.episodes, origin);
+            }
             if let Some(schema) = schema {
                 validator.adopt(schema);
             }
@@ -132,12 +195,31 @@ impl DemoStore {
         }
         let store = Self {
             dir: dir.to_owned(),
-            writer: Mutex::new(Writer { wal, next_seq }),
+            writer: Mutex::new(Writer {
+                wal,
+                next_seq,
+                staged,
+            }),
             table: Mutex::new(table),
             validator: Mutex::new(validator),
         };
         store.publish_gauges();
         Ok((store, recovery))
+    }
+
+    /// Everything that can refuse `episodes` before they are logged: the wire schema (a
+    /// first batch's schema, to adopt once logged) and the table's own checks.
+    fn check(&self, episodes: &[Episode], origin: Origin) -> Result<Option<Schema>, SubmitError> {
+        let schema = self
+            .validator
+            .lock()
+            .expect("validator lock")
+            .check_episodes(episodes)?;
+        self.table
+            .lock()
+            .expect("table lock")
+            .check(episodes, origin)?;
+        Ok(schema)
     }
 
     /// Validates `episodes` as one call, logs them durably, then applies them.
@@ -147,23 +229,13 @@ impl DemoStore {
         origin: Origin,
     ) -> Result<InsertOutcome, SubmitError> {
         let mut writer = self.writer.lock().expect("writer lock");
-        let schema = self
-            .validator
-            .lock()
-            .expect("validator lock")
-            .check_episodes(&episodes)?;
-        self.table
-            .lock()
-            .expect("table lock")
-            .check(&episodes, origin)?;
+        let schema = self.check(&episodes, origin)?;
         let kind = match origin {
             Origin::Offline => RecordKind::Demos,
             Origin::Online => RecordKind::Episodes,
         };
-        let seq = writer.next_seq;
         let batch = EpisodeBatch { episodes };
-        writer.wal.append(kind, seq, &batch.encode_to_vec())?;
-        writer.next_seq += 1;
+        writer.log(kind, &batch.encode_to_vec())?;
         let outcome = self
             .table
             .lock()
@@ -185,6 +257,54 @@ impl DemoStore {
         metrics::counter!("headstart_demos_rescored_episodes_total").increment(outcome.rescored);
         self.publish_gauges();
         Ok(outcome)
+    }
+
+    /// Sync mode: validates `episodes` (online, one call) and logs them durably, but holds
+    /// them out of the table until [`Self::commit_through`] their policy version.
+    pub fn stage(&self, episodes: Vec<Episode>) -> Result<InsertOutcome, SubmitError> {
+        let mut writer = self.writer.lock().expect("writer lock");
+        let schema = self.check(&episodes, Origin::Online)?;
+        let batch = EpisodeBatch { episodes };
+        writer.log(RecordKind::StagedEpisodes, &batch.encode_to_vec())?;
+        let outcome = InsertOutcome {
+            episodes: batch.episodes.len() as u64,
+            rows: batch.episodes.iter().map(|e| e.actions.len() as u64).sum(),
+            ..InsertOutcome::default()
+        };
+        writer.staged.extend(batch.episodes);
+        if let Some(schema) = schema {
+            self.validator.lock().expect("validator lock").adopt(schema);
+        }
+        Ok(outcome)
+    }
+
+    /// Applies the staged episodes of every policy version up to `version` (one batch per
+    /// version, in canonical order), logging the commit first; nothing when none is staged.
+    pub fn commit_through(&self, version: u64) -> Result<InsertOutcome, SubmitError> {
+        let mut writer = self.writer.lock().expect("writer lock");
+        if !writer.staged.iter().any(|e| e.policy_version <= version) {
+            return Ok(InsertOutcome::default());
+        }
+        writer.log(RecordKind::Commit, &version.to_le_bytes())?;
+        let outcome = apply_commit(
+            &mut writer.staged,
+            version,
+            &mut self.table.lock().expect("table lock"),
+        );
+        drop(writer);
+        metrics::counter!("headstart_demos_inserted_episodes_total", "source" => "online")
+            .increment(outcome.episodes);
+        metrics::counter!("headstart_demos_inserted_rows_total", "source" => "online")
+            .increment(outcome.rows);
+        metrics::counter!("headstart_demos_evicted_episodes_total").increment(outcome.evicted);
+        metrics::counter!("headstart_demos_rescored_episodes_total").increment(outcome.rescored);
+        self.publish_gauges();
+        Ok(outcome)
+    }
+
+    /// Online episodes acknowledged but not yet committed.
+    pub fn staged_episodes(&self) -> usize {
+        self.writer.lock().expect("writer lock").staged.len()
     }
 
     fn publish_gauges(&self) {
@@ -209,6 +329,11 @@ impl DemoStore {
 
     pub fn stats(&self) -> DemoStats {
         self.with_table(|t| t.stats())
+    }
+
+    /// The data directory (the shm uplink keeps its ledger next to the log).
+    pub fn dir(&self) -> &Path {
+        &self.dir
     }
 
     /// True when something was accepted since the last snapshot.
@@ -257,6 +382,7 @@ impl DemoStore {
                     .map(|s| s.obs_shape.clone())
                     .unwrap_or_default(),
                 num_actions: schema.as_ref().map_or(0, |s| s.num_actions),
+                staged: writer.staged.clone(),
             }
         });
         let written = snapshot::write(&self.dir, &snap)?;

@@ -25,11 +25,20 @@ impl Default for WeightsTable {
 }
 
 impl WeightsTable {
-    /// Serves `weights` from now on; versions must increase.
+    /// Serves `weights` from now on; versions must increase. Publishing the served version
+    /// again with the same bytes is accepted and changes nothing: a learner that lost the
+    /// reply to its PublishWeights (the server restarted, the connection broke) resends it.
     pub fn publish(&self, weights: Weights) -> Result<u64, ValidationError> {
         let version = weights.version;
         let mut result = Ok(version);
         self.latest.send_if_modified(|latest| match latest {
+            Some(current)
+                if current.version == version
+                    && current.safetensors == weights.safetensors
+                    && current.model_spec == weights.model_spec =>
+            {
+                false
+            }
             Some(current) if current.version >= version => {
                 result = Err(ValidationError(format!(
                     "weights: version {version} is not newer than the served version {}",
@@ -158,5 +167,35 @@ impl Assembler {
             model_spec: self.model_spec,
             safetensors: Bytes::from(self.data),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn weights(version: u64, byte: u8) -> Weights {
+        Weights {
+            version,
+            model_spec: Some(headstart_proto::v1::ModelSpec::default()),
+            safetensors: Bytes::from(vec![byte; 4]),
+        }
+    }
+
+    #[test]
+    fn the_served_version_resent_unchanged_is_accepted_other_old_versions_are_not() {
+        let table = WeightsTable::default();
+        let mut watcher = table.subscribe();
+        assert_eq!(table.publish(weights(3, 1)), Ok(3));
+        assert!(watcher.has_changed().unwrap());
+        watcher.mark_unchanged();
+        // The same version and bytes again: accepted, and the watchers are not woken.
+        assert_eq!(table.publish(weights(3, 1)), Ok(3));
+        assert!(!watcher.has_changed().unwrap());
+        // The same version with other bytes, or an older version: refused.
+        assert!(table.publish(weights(3, 2)).is_err());
+        assert!(table.publish(weights(2, 1)).is_err());
+        assert_eq!(table.publish(weights(4, 2)), Ok(4));
+        assert_eq!(table.version(), 4);
     }
 }

@@ -80,13 +80,22 @@ async fn weights_are_published_in_chunks_and_streamed_to_every_watcher() {
     for (_, stream) in &mut watchers {
         assert_eq!(next_weights(stream).await, (1, blob_v1.clone()));
     }
-    // Versions must increase; a gap in the chunks is refused.
-    let status = server
+    // The served version resent unchanged is a no-op (a resumed learner republishes it);
+    // the same version with other bytes, an older one, or a gap in the chunks is refused.
+    let resent = server
         .client
         .publish_weights(tokio_stream::iter(weights_chunks(1, &blob_v1, 1 << 20)))
         .await
-        .unwrap_err();
-    assert_eq!(status.code(), Code::InvalidArgument);
+        .unwrap();
+    assert_eq!(resent.into_inner().version, 1);
+    for (version, blob) in [(1, &blob_v0), (0, &blob_v0)] {
+        let status = server
+            .client
+            .publish_weights(tokio_stream::iter(weights_chunks(version, blob, 1 << 20)))
+            .await
+            .unwrap_err();
+        assert_eq!(status.code(), Code::InvalidArgument, "version {version}");
+    }
     let mut gappy = weights_chunks(2, &blob_v1, 1 << 20);
     gappy.remove(1);
     let status = server

@@ -214,3 +214,65 @@ pub fn read_checkpoint(
         other => other,
     })
 }
+
+/// Keeps only the JSON-lines rows of `path` whose `key` is at most `updates`: the rows
+/// written after the checkpoint a run resumes from are written again by the resumed run.
+/// A missing file is nothing to truncate.
+pub fn truncate_metrics(path: &Path, key: &str, updates: u64) -> Result<(), LearnerError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(source) => {
+            return Err(LearnerError::Io {
+                path: path.display().to_string(),
+                source,
+            });
+        }
+    };
+    let mut kept = String::with_capacity(text.len());
+    for (index, line) in text.lines().enumerate() {
+        let row: serde_json::Value =
+            serde_json::from_str(line).map_err(|e| LearnerError::Checkpoint {
+                path: path.display().to_string(),
+                reason: format!("line {}: {e}", index + 1),
+            })?;
+        let Some(update) = row.get(key).and_then(serde_json::Value::as_u64) else {
+            return Err(LearnerError::Checkpoint {
+                path: path.display().to_string(),
+                reason: format!("line {}: no `{key}` count", index + 1),
+            });
+        };
+        if update <= updates {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    write_atomic(path, kept.as_bytes())
+}
+
+#[cfg(test)]
+mod truncate_tests {
+    use super::*;
+
+    #[test]
+    fn rows_past_the_checkpoint_are_dropped_and_a_missing_file_is_fine() {
+        let dir = std::env::temp_dir().join(format!("truncate-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("metrics.jsonl");
+        truncate_metrics(&path, "update", 3).unwrap();
+        assert!(!path.exists());
+        std::fs::write(
+            &path,
+            "{\"update\":1}\n{\"update\":2,\"x\":0}\n{\"update\":3}\n",
+        )
+        .unwrap();
+        truncate_metrics(&path, "update", 2).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            "{\"update\":1}\n{\"update\":2,\"x\":0}\n"
+        );
+        std::fs::write(&path, "{\"updates\":1}\n").unwrap();
+        assert!(truncate_metrics(&path, "update", 2).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

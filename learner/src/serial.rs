@@ -1,25 +1,40 @@
 //! Serial mode: one vector env and the learner in one process, no network (debugging, tests).
 //!
 //! Loop: optional BC pre-training; then per update { collect `steps_per_update` frames with
-//! the current policy; one PPO update; `bc_batches` BC steps; one metrics row }.
+//! the current policy; rank the episodes that finished into the demos buffer; one PPO
+//! update; `bc_batches` BC steps; one metrics row }.
 //!
-//! Checkpoints hold the learner state plus the serial state (action RNG, episode window,
+//! It has the service's semantics (README "Determinism"), so a sync service run with the
+//! same seed, task and envs gives bit-identical weights whatever its actor split:
+//! - env slot `e` samples its actions from `slot_rng(seed, e)` (what the actor owning global
+//!   slot `e` uses), through the same [`Network::act_per_slot`];
+//! - steps are recorded as actors record them (`truncated` only when not also terminated,
+//!   V(final observation) at every time-out);
+//! - BC step `k` draws from [`crate::bc::bc_sample_seed`]`(seed, k)` on a [`DemoBuffer`]
+//!   (the root crate passes the buffer server's own table), which receives each update's
+//!   finished episodes before that update's BC, as the server commits version v's episodes
+//!   when the learner takes the rollout of version v.
+//!
+//! Checkpoints hold the learner state, the serial state (slot generators, episode window,
 //! wall time) and the log of every action sent to the env. The [`VecEnv`] contract has no
 //! snapshot, so resuming rebuilds the env from its config and replays the logged actions
-//! (envs are deterministic given their config): the resumed run continues bit-identically.
+//! (envs are deterministic given their config); the replay also rebuilds each update's
+//! finished episodes and hands them to the demos buffer again, so a buffer refilled from the
+//! same dataset ends up in the same state: the resumed run continues bit-identically.
 
 use std::time::Instant;
 
 use candle_core::{DType, Device, Tensor};
 use headstart_envs::{EpisodeRecord, VecEnv};
+use headstart_policy::{Network, slot_rng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use crate::bc::DemoSource;
+use crate::bc::{DemoBuffer, FinishedEpisode, SeededSteps};
 use crate::error::LearnerError;
-use crate::learner::{Learner, LearnerConfig, seeded_rng};
+use crate::learner::{Learner, LearnerConfig};
 use crate::metrics::{EpisodeWindow, MetricsRow, finite};
-use crate::rollout::collect_rollout;
+use crate::rollout::Rollout;
 
 /// Serial-mode settings beyond the learner's own.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,11 +49,69 @@ pub struct SerialConfig {
 #[derive(Serialize, Deserialize)]
 struct SerialState {
     serial: SerialConfig,
-    #[serde(with = "crate::learner::rng_json")]
-    action_rng: Pcg64,
+    /// Each slot's action generator, as its own JSON (a `Pcg64` holds u128s).
+    slot_rngs: Vec<String>,
     window: EpisodeWindow,
     wall_s: f64,
     pretrained: bool,
+}
+
+/// The episode each env slot is in the middle of (episodes span updates), tracked as an
+/// actor tracks it.
+struct SlotEpisodes {
+    obs_len: usize,
+    partial: Vec<FinishedEpisode>,
+}
+
+impl SlotEpisodes {
+    fn new(num_envs: usize, obs_len: usize) -> Self {
+        Self {
+            obs_len,
+            partial: vec![FinishedEpisode::default(); num_envs],
+        }
+    }
+
+    /// Records the observations the next actions are taken at.
+    fn observe(&mut self, obs: &[u8]) {
+        for (e, episode) in self.partial.iter_mut().enumerate() {
+            episode
+                .observations
+                .extend_from_slice(&obs[e * self.obs_len..(e + 1) * self.obs_len]);
+        }
+    }
+
+    /// Records one step's actions and outcomes; moves the episodes that ended into
+    /// `finished` in slot order. `levels` are the level seeds read before the step.
+    fn step<E: VecEnv>(
+        &mut self,
+        env: &E,
+        actions: &[u8],
+        levels: &[u64],
+        finished: &mut Vec<FinishedEpisode>,
+    ) -> Result<(), LearnerError> {
+        let mut ended = 0;
+        for (e, episode) in self.partial.iter_mut().enumerate() {
+            episode.actions.push(actions[e]);
+            episode.rewards.push(env.rewards()[e]);
+            let terminated = env.terminated()[e];
+            let truncated = env.truncated()[e] && !terminated;
+            if terminated || truncated {
+                let mut done = std::mem::take(episode);
+                done.level_seed = levels[e];
+                done.terminated = terminated;
+                done.truncated = truncated;
+                finished.push(done);
+                ended += 1;
+            }
+        }
+        if env.finished_episodes().len() != ended {
+            return Err(LearnerError::Rollout(format!(
+                "the env reported {} finished episodes for {ended} ended slots",
+                env.finished_episodes().len()
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// A serial training run in progress.
@@ -46,8 +119,9 @@ pub struct SerialRun<E: VecEnv> {
     config: SerialConfig,
     learner: Learner,
     env: E,
-    /// Samples rollout actions (its own stream, so BC/shuffles do not shift it).
-    action_rng: Pcg64,
+    /// Slot `e` samples its actions from `slot_rng(seed, e)` (so BC/shuffles do not shift it).
+    slot_rngs: Vec<Pcg64>,
+    episodes: SlotEpisodes,
     window: EpisodeWindow,
     /// Every action sent to the env, in order (for exact resume by replay).
     action_log: Vec<u8>,
@@ -61,13 +135,17 @@ impl<E: VecEnv> SerialRun<E> {
     pub fn new(config: SerialConfig, mut env: E, device: &Device) -> Result<Self, LearnerError> {
         check(&config, &env)?;
         env.reset()?;
-        let action_rng = seeded_rng(config.learner.seed, 3);
+        let n = env.num_envs();
+        let slot_rngs = (0..n as u32)
+            .map(|slot| slot_rng(config.learner.seed, slot))
+            .collect();
         let learner = Learner::new(config.learner.clone(), device)?;
         Ok(Self {
+            episodes: SlotEpisodes::new(n, config.learner.spec.obs_len()),
             config,
             learner,
             env,
-            action_rng,
+            slot_rngs,
             window: EpisodeWindow::new(100),
             action_log: Vec::new(),
             pretrained: false,
@@ -98,11 +176,18 @@ impl<E: VecEnv> SerialRun<E> {
         self.learner.counters().frames >= self.config.max_frames
     }
 
+    /// BC steps on `demos`, step `k` of the run seeded as the learner role seeds it.
+    fn bc(&mut self, demos: &mut dyn DemoBuffer, steps: usize) -> Result<f64, LearnerError> {
+        let first = self.learner.counters().bc_steps;
+        let mut source = SeededSteps::new(demos, self.config.learner.seed, first);
+        self.learner.bc_steps(&mut source, steps)
+    }
+
     /// Runs the configured BC pre-training once (a no-op after the first call or with 0 steps).
     /// Returns the mean pre-training loss.
     pub fn pretrain(
         &mut self,
-        demos: Option<&mut dyn DemoSource>,
+        demos: Option<&mut dyn DemoBuffer>,
     ) -> Result<Option<f64>, LearnerError> {
         let steps = self.config.learner.bc.pretrain_steps;
         if self.pretrained || steps == 0 {
@@ -112,38 +197,39 @@ impl<E: VecEnv> SerialRun<E> {
         let demos = demos.ok_or_else(|| {
             LearnerError::Demos(format!("pretrain_steps = {steps} needs demonstrations"))
         })?;
-        let loss = self.learner.bc_steps(demos, steps)?;
+        let loss = self.bc(demos, steps)?;
         self.pretrained = true;
         Ok(finite(loss))
     }
 
-    /// One update: rollout, PPO, concurrent BC; returns its metrics row.
+    /// One update: rollout, its finished episodes into `demos`, PPO, concurrent BC; returns
+    /// its metrics row.
     pub fn update(
         &mut self,
-        demos: Option<&mut dyn DemoSource>,
+        mut demos: Option<&mut dyn DemoBuffer>,
     ) -> Result<MetricsRow, LearnerError> {
         let t0 = Instant::now();
         let num_steps = self.config.steps_per_update / self.env.num_envs();
-        let mut episodes: Vec<EpisodeRecord> = Vec::new();
-        let rollout = collect_rollout(
-            &mut self.env,
-            self.learner.network(),
-            num_steps,
-            self.config.learner.ppo.bootstrap_on_timeout,
-            &mut self.action_rng,
-            &mut episodes,
-        )?;
+        let version = self.learner.counters().updates;
+        let mut finished = Vec::new();
+        let mut records = Vec::new();
+        let rollout = self.collect(num_steps, &mut finished, &mut records)?;
         self.action_log.extend_from_slice(&rollout.actions);
-        for ep in &episodes {
+        for ep in &records {
             self.window.push(ep);
+        }
+        // The server commits version v's episodes when the learner takes version v's batch,
+        // so they are in the table before this update's BC samples.
+        if let Some(d) = demos.as_deref_mut()
+            && !finished.is_empty()
+        {
+            d.add_online(version, finished)?;
         }
         let stats = self.learner.ppo_update(&rollout)?;
         // Concurrent imitation: bc_batches BC steps after each PPO update.
         let bc_batches = self.config.learner.bc.bc_batches;
         let bc_loss = match demos {
-            Some(d) if bc_batches > 0 && d.num_rows() > 0 => {
-                finite(self.learner.bc_steps(d, bc_batches)?)
-            }
+            Some(d) if bc_batches > 0 && d.num_rows() > 0 => finite(self.bc(d, bc_batches)?),
             _ => None,
         };
         let c = self.learner.counters();
@@ -165,27 +251,99 @@ impl<E: VecEnv> SerialRun<E> {
         })
     }
 
+    /// Steps every env `num_steps` times as an actor does (`actor::collect_rollout`): one
+    /// forward pass per step, slot `e`'s action from its own generator.
+    fn collect(
+        &mut self,
+        num_steps: usize,
+        finished: &mut Vec<FinishedEpisode>,
+        records: &mut Vec<EpisodeRecord>,
+    ) -> Result<Rollout, LearnerError> {
+        let n = self.env.num_envs();
+        let obs_len = self.config.learner.spec.obs_len();
+        let net: &Network = self.learner.network();
+        let mut r = Rollout::with_capacity(num_steps, n, obs_len);
+        for _ in 0..num_steps {
+            let obs = self.env.observations();
+            r.obs.extend_from_slice(obs);
+            self.episodes.observe(obs);
+            let act = net.act_per_slot(obs, &mut self.slot_rngs)?;
+            let levels = self.env.level_seeds().to_vec();
+            self.env.step(&act.actions)?;
+            r.actions.extend_from_slice(&act.actions);
+            r.log_probs.extend_from_slice(&act.log_probs);
+            r.values.extend_from_slice(&act.values);
+            r.rewards.extend_from_slice(self.env.rewards());
+            let mut cut = Vec::new();
+            for e in 0..n {
+                let terminated = self.env.terminated()[e];
+                let truncated = self.env.truncated()[e] && !terminated;
+                r.terminated.push(terminated);
+                r.truncated.push(truncated);
+                if truncated {
+                    cut.push(e);
+                }
+            }
+            // V(final observation) at every time-out, as actors send it (GAE only uses it
+            // with `bootstrap_on_timeout`); the env has already auto-reset those slots.
+            let mut truncation_values = vec![0f32; n];
+            if !cut.is_empty() {
+                let mut finals = Vec::with_capacity(cut.len() * obs_len);
+                for &e in &cut {
+                    finals.extend_from_slice(self.env.final_observation(e));
+                }
+                let values: Vec<f32> = net.forward(&net.obs_tensor(&finals)?)?.values.to_vec1()?;
+                for (&e, v) in cut.iter().zip(values) {
+                    truncation_values[e] = v;
+                }
+            }
+            r.truncation_values.extend_from_slice(&truncation_values);
+            self.episodes
+                .step(&self.env, &act.actions, &levels, finished)?;
+            records.extend_from_slice(self.env.finished_episodes());
+        }
+        r.last_values = net
+            .forward(&net.obs_tensor(self.env.observations())?)?
+            .values
+            .to_vec1()?;
+        Ok(r)
+    }
+
     /// The whole run state as checkpoint bytes.
     pub fn checkpoint_bytes(&self) -> Result<Vec<u8>, LearnerError> {
+        let bad = |e: serde_json::Error| LearnerError::Checkpoint {
+            path: String::new(),
+            reason: e.to_string(),
+        };
+        let slot_rngs = self
+            .slot_rngs
+            .iter()
+            .map(serde_json::to_string)
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(bad)?;
         let state = SerialState {
             serial: self.config.clone(),
-            action_rng: self.action_rng.clone(),
+            slot_rngs,
             window: self.window.clone(),
             wall_s: self.wall_offset + self.started.elapsed().as_secs_f64(),
             pretrained: self.pretrained,
         };
-        let extra = serde_json::to_value(&state).map_err(|e| LearnerError::Checkpoint {
-            path: String::new(),
-            reason: e.to_string(),
-        })?;
+        let extra = serde_json::to_value(&state).map_err(bad)?;
         let log = Tensor::from_slice(&self.action_log, self.action_log.len(), &Device::Cpu)?;
         self.learner
             .checkpoint_bytes_with(&extra, vec![("serial/action_log".into(), log)])
     }
 
     /// Resumes from [`SerialRun::checkpoint_bytes`] on a freshly built `env` with the same
-    /// config as the original: resets it and replays the logged actions.
-    pub fn resume(bytes: &[u8], mut env: E, device: &Device) -> Result<Self, LearnerError> {
+    /// config as the original: resets it and replays the logged actions. `demos` must hold
+    /// what the original run's buffer held before its first update (the same dataset): the
+    /// replayed updates' finished episodes are handed to it again, in the same order.
+    pub fn resume(
+        bytes: &[u8],
+        mut env: E,
+        device: &Device,
+        mut demos: Option<&mut dyn DemoBuffer>,
+    ) -> Result<Self, LearnerError> {
         let bad = |reason: String| LearnerError::Checkpoint {
             path: String::new(),
             reason,
@@ -206,15 +364,41 @@ impl<E: VecEnv> SerialRun<E> {
                 learner.counters().frames
             )));
         }
+        if state.slot_rngs.len() != n {
+            return Err(bad(format!(
+                "{} slot generators for {n} envs",
+                state.slot_rngs.len()
+            )));
+        }
+        let slot_rngs = state
+            .slot_rngs
+            .iter()
+            .map(|json| serde_json::from_str(json))
+            .collect::<Result<Vec<Pcg64>, _>>()
+            .map_err(|e| bad(format!("slot generator: {e}")))?;
         env.reset()?;
-        for actions in log.chunks_exact(n) {
-            env.step(actions)?;
+        let mut episodes = SlotEpisodes::new(n, state.serial.learner.spec.obs_len());
+        let per_update = state.serial.steps_per_update;
+        for (version, update) in log.chunks(per_update).enumerate() {
+            let mut finished = Vec::new();
+            for actions in update.chunks_exact(n) {
+                episodes.observe(env.observations());
+                let levels = env.level_seeds().to_vec();
+                env.step(actions)?;
+                episodes.step(&env, actions, &levels, &mut finished)?;
+            }
+            if let Some(d) = demos.as_deref_mut()
+                && !finished.is_empty()
+            {
+                d.add_online(version as u64, finished)?;
+            }
         }
         Ok(Self {
             config: state.serial,
             learner,
             env,
-            action_rng: state.action_rng,
+            slot_rngs,
+            episodes,
             window: state.window,
             action_log: log,
             pretrained: state.pretrained,

@@ -346,9 +346,39 @@ fn fixture_matches_a_fresh_numpy_run() {
     assert!(status.success(), "learner_reference.py failed");
     let fresh: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     std::fs::remove_file(&out).ok();
-    assert_eq!(
-        fresh,
-        fixture(),
-        "committed fixture is stale: rerun scripts/python/learner_reference.py"
-    );
+    // Not bit-exact: numpy's BLAS kernels differ between CPUs, and the finite-difference
+    // gradients magnify their last-bit differences to ~1e-10. Stale means off by far more
+    // than that (the Rust tests above compare against the fixture at 1e-4..1e-6).
+    if let Some(path) = first_difference(&fresh, &fixture(), 1e-7, "") {
+        panic!("committed fixture is stale at {path}: rerun scripts/python/learner_reference.py");
+    }
+}
+
+/// Where two JSON trees differ: structure, strings and flags exactly, numbers within a
+/// relative tolerance (absolute near zero).
+fn first_difference(a: &Value, b: &Value, tol: f64, path: &str) -> Option<String> {
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            let scale = x.abs().max(y.abs()).max(1.0);
+            ((x - y).abs() > tol * scale).then(|| format!("{path}: {x} vs {y}"))
+        }
+        (Value::Array(xs), Value::Array(ys)) => {
+            if xs.len() != ys.len() {
+                return Some(format!("{path}: length {} vs {}", xs.len(), ys.len()));
+            }
+            xs.iter()
+                .zip(ys)
+                .enumerate()
+                .find_map(|(i, (x, y))| first_difference(x, y, tol, &format!("{path}[{i}]")))
+        }
+        (Value::Object(xs), Value::Object(ys)) => {
+            if xs.len() != ys.len() || xs.keys().any(|k| !ys.contains_key(k)) {
+                return Some(format!("{path}: keys differ"));
+            }
+            xs.iter()
+                .find_map(|(k, x)| first_difference(x, &ys[k], tol, &format!("{path}/{k}")))
+        }
+        (x, y) => (x != y).then(|| format!("{path}: {x} vs {y}")),
+    }
 }

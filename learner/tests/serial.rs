@@ -103,7 +103,7 @@ fn resume_continues_bit_identically() {
     let head = run_updates(&mut first, &mut d2, 2);
     let bytes = first.checkpoint_bytes().unwrap();
     drop(first);
-    let mut resumed = SerialRun::resume(&bytes, env(), &Device::Cpu).unwrap();
+    let mut resumed = SerialRun::resume(&bytes, env(), &Device::Cpu, Some(&mut d2)).unwrap();
     // Pre-training is not repeated after a resume.
     resumed.pretrain(Some(&mut d2)).unwrap();
     let tail = run_updates(&mut resumed, &mut d2, 2);
@@ -139,9 +139,10 @@ fn resume_refuses_an_env_that_does_not_fit() {
         &bytes,
         common::minigrid_env("DoorKey-5x5", 3, 7),
         &Device::Cpu,
+        None,
     )
     .err()
     .unwrap();
     assert!(err.to_string().contains("steps_per_update"), "{err}");
-    assert!(SerialRun::resume(b"garbage", env(), &Device::Cpu).is_err());
+    assert!(SerialRun::resume(b"garbage", env(), &Device::Cpu, None).is_err());
 }

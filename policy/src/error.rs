@@ -42,4 +42,7 @@ pub enum PolicyError {
     /// Logits handed to the sampler do not match the batch.
     #[error("logits of {len} values do not split into rows of {num_actions} actions")]
     LogitsShape { len: usize, num_actions: usize },
+    /// One acting step got a different number of slot generators than observations.
+    #[error("{rows} observations but {generators} slot generators")]
+    SlotCount { rows: usize, generators: usize },
 }

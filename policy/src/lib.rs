@@ -6,7 +6,8 @@
 //!   ([`init`]); [`Network`] runs the forward pass from any name -> tensor map ([`network`]).
 //! - [`weights`] turns parameters into safetensors bytes carrying a format version, the policy
 //!   version and the model spec, so an actor can rebuild the network from bytes alone.
-//! - [`sampling`] draws actions from the categorical policy with a seeded host RNG.
+//! - [`sampling`] draws actions from the categorical policy with a seeded host RNG;
+//!   [`slot_rng`] gives each global env slot its own generator.
 
 pub mod error;
 pub mod im2col;
@@ -16,6 +17,7 @@ pub mod mlp;
 pub mod network;
 pub mod params;
 pub mod sampling;
+pub mod slot_rng;
 pub mod spec;
 pub mod tanh;
 pub mod weights;
@@ -24,6 +26,7 @@ pub use error::PolicyError;
 pub use network::{Act, Network, NetworkOutput};
 pub use params::Params;
 pub use sampling::{ActionSample, sample_actions};
+pub use slot_rng::{eval_slot_rng, slot_rng};
 pub use spec::{Init, ModelSpec, ParamGroup, ParamSpec};
 pub use weights::{LoadedWeights, WEIGHTS_FORMAT_VERSION, decode_weights, encode_weights};
 

@@ -139,4 +139,35 @@ impl Network {
             values: out.values.to_vec1()?,
         })
     }
+
+    /// One acting step with one generator per env slot: forward pass over the slot-major
+    /// batch `obs`, then row `e`'s action drawn from `rngs[e]`, so each slot's stream only
+    /// depends on that slot (actors and the serial learner both act through this).
+    pub fn act_per_slot(
+        &self,
+        obs: &[u8],
+        rngs: &mut [rand_pcg::Pcg64],
+    ) -> Result<Act, PolicyError> {
+        let out = self.forward(&self.obs_tensor(obs)?)?;
+        let logits: Vec<f32> = out.logits.flatten_all()?.to_vec1()?;
+        let num_actions = self.spec.num_actions();
+        if logits.len() != rngs.len() * num_actions {
+            return Err(PolicyError::SlotCount {
+                rows: logits.len() / num_actions.max(1),
+                generators: rngs.len(),
+            });
+        }
+        let mut actions = Vec::with_capacity(rngs.len());
+        let mut log_probs = Vec::with_capacity(rngs.len());
+        for (row, rng) in logits.chunks_exact(num_actions).zip(rngs.iter_mut()) {
+            let sample = sample_actions(row, num_actions, rng)?;
+            actions.extend_from_slice(&sample.actions);
+            log_probs.extend_from_slice(&sample.log_probs);
+        }
+        Ok(Act {
+            actions,
+            log_probs,
+            values: out.values.to_vec1()?,
+        })
+    }
 }

@@ -1,5 +1,6 @@
 //! `headstart actor`: one actor process (actor crate). Steps `--envs` envs of `--task` with
-//! the latest weights from the buffer server and streams rollouts and episodes to it; with
+//! the latest weights from the buffer server and streams rollouts and episodes to it (over
+//! gRPC, or with `--shm NAME` over the server's shared-memory uplink); with
 //! `--evaluator` it plays `--test-levels` instead and reports test return and success.
 //!
 //! Prints one JSON line per event on stdout: `started`, `connected`, `weights`, `rollout`,
@@ -14,6 +15,7 @@ use clap::{Args, ValueEnum};
 use headstart_actor::{ActorConfig, ActorError, Backoff, Role, SyncMode};
 use headstart_envs::EnvError;
 use headstart_envs::minigrid::SeedRange;
+use headstart_envs::procgen::ProcgenError;
 use serde_json::json;
 use tokio_util::sync::CancellationToken;
 
@@ -60,6 +62,12 @@ pub struct ActorArgs {
     /// Action order: upstream (Farama) or paper.
     #[arg(long, default_value = "upstream")]
     pub action_order: String,
+    /// MiniGrid episode time limit instead of the task's (e.g. the paper's 480 on MN12S10).
+    #[arg(long)]
+    pub max_steps: Option<u32>,
+    /// Procgen level distribution: easy (the paper's), hard, extreme, memory, exploration.
+    #[arg(long)]
+    pub distribution_mode: Option<String>,
     /// Evaluate on --test-levels instead of producing rollouts.
     #[arg(long)]
     pub evaluator: bool,
@@ -81,6 +89,11 @@ pub struct ActorArgs {
     /// Longest reconnect delay in milliseconds (delays start at 100 ms and double).
     #[arg(long, default_value_t = 5000)]
     pub max_backoff_ms: u64,
+    /// Send episodes and rollout chunks over the buffer server's shared-memory uplink, the
+    /// NAME it was started with (`buffer-server --shm NAME`, same host and IPC namespace);
+    /// heartbeats acknowledge them, weights and control stay on gRPC. Default: all gRPC.
+    #[arg(long, value_name = "NAME")]
+    pub shm: Option<String>,
     /// Bearer token for the server's write calls.
     #[arg(long, env = "HEADSTART_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
@@ -112,6 +125,7 @@ fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
     );
     config.first_slot = args.first_slot;
     config.token = args.token.clone();
+    config.shm = args.shm.clone();
     config.train_levels = parse_levels("--train-levels", &args.train_levels)?;
     config.rng = args
         .rng
@@ -121,6 +135,13 @@ fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
         .action_order
         .parse()
         .map_err(|e: EnvError| bad_input(e.to_string()))?;
+    config.max_steps = args.max_steps;
+    config.distribution_mode = args
+        .distribution_mode
+        .as_deref()
+        .map(str::parse)
+        .transpose()
+        .map_err(|e: ProcgenError| bad_input(format!("--distribution-mode: {e}")))?;
     config.mode = match args.mode {
         ModeArg::Sync => SyncMode::Sync,
         ModeArg::Async => SyncMode::Async,
@@ -166,12 +187,7 @@ fn classify(error: ActorError) -> anyhow::Error {
 
 pub fn run(args: ActorArgs) -> anyhow::Result<()> {
     let config = config(&args)?;
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY: no other thread exists yet (the runtime starts below), so nothing can
-        // read the environment concurrently. Actors run small batches; one thread is
-        // faster and several actors share a host (spec/rust-stack.md).
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
-    }
+    super::default_to_one_math_thread();
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

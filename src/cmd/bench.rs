@@ -12,6 +12,9 @@ pub enum BenchCommand {
     Learner(super::bench_learner::LearnerBenchArgs),
     /// Buffer server: demos-table ranking + BC sampling, and episode ingest over gRPC / shm.
     Buffer(super::bench_buffer::BufferBenchArgs),
+    /// End-to-end `headstart train` frames/s (default job; PPO-only MN12S10 with 1, 2, 4
+    /// actors) side by side with the paper's loop in PyTorch (benches/train_torch.py).
+    Train(super::bench_train::TrainBenchArgs),
     /// One end of a transport benchmark or test (spawned by `bench transport` and the tests).
     #[command(hide = true, subcommand)]
     TransportPeer(bench_transport::PeerCommand),
@@ -23,5 +26,6 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::TransportPeer(peer) => bench_transport::peer(peer),
         BenchCommand::Learner(args) => super::bench_learner::bench(args),
         BenchCommand::Buffer(args) => super::bench_buffer::bench(args),
+        BenchCommand::Train(args) => super::bench_train::bench(args),
     }
 }

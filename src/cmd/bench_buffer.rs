@@ -282,6 +282,7 @@ impl Sender {
             Self::Shm(publisher) => {
                 let message = BulkMessage {
                     kind: Some(bulk_message::Kind::Episodes(batch)),
+                    ..Default::default()
                 };
                 publisher.send(message.encode_to_vec().into()).await?;
             }

@@ -7,10 +7,9 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 use headstart_buffer_server::client;
-use headstart_proto::dataset::{DatasetMetadata, DatasetReader, DatasetSource};
-use headstart_proto::v1::{
-    ActionOrder, Episode, EpisodeSource, ObsDtype, ObsSpec, RngBackend, StatsRequest,
-};
+use headstart_buffer_server::demos::dataset::{demo_message, episode_header};
+use headstart_proto::dataset::DatasetReader;
+use headstart_proto::v1::{Episode, StatsRequest};
 use serde_json::json;
 use tokio_stream::wrappers::ReceiverStream;
 
@@ -23,47 +22,30 @@ pub struct SubmitArgs {
     /// Buffer server, grpc://HOST:PORT.
     #[arg(long)]
     pub server: String,
+    /// Submit only the dataset's first N episodes (the paper's low-data runs: one
+    /// trajectory per level, 1 to 20 levels).
+    #[arg(long, value_name = "N")]
+    pub trajectories: Option<usize>,
     /// Bearer token for the server's write RPCs.
     #[arg(long, env = "HEADSTART_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
 }
 
-/// The proto enums for the dataset's metadata strings.
-fn episode_header(metadata: &DatasetMetadata) -> Episode {
-    let rng = match metadata.rng_backend.as_str() {
-        "numpy" => RngBackend::Numpy,
-        "gym021" => RngBackend::Gym021,
-        "procgen" => RngBackend::Procgen,
-        _ => RngBackend::Unspecified,
-    };
-    let order = match metadata.action_order.as_str() {
-        "upstream" => ActionOrder::Upstream,
-        "paper" => ActionOrder::Paper,
-        "procgen" => ActionOrder::Procgen,
-        _ => ActionOrder::Unspecified,
-    };
-    let source = match metadata.source {
-        DatasetSource::Bot => EpisodeSource::Bot,
-        DatasetSource::Import => EpisodeSource::Import,
-        DatasetSource::Online => EpisodeSource::Online,
-        DatasetSource::Random => EpisodeSource::Random,
-    };
-    Episode {
-        env_id: metadata.env_id.clone(),
-        rng: rng as i32,
-        action_order: order as i32,
-        obs_spec: Some(ObsSpec {
-            shape: metadata.obs_shape.iter().map(|&d| d as u32).collect(),
-            dtype: ObsDtype::U8 as i32,
-        }),
-        source: source as i32,
-        ..Episode::default()
-    }
-}
-
 pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     let mut reader = DatasetReader::open(&args.file).map_err(|e| bad_input(e.to_string()))?;
     let header = episode_header(reader.metadata());
+    let episodes = match args.trajectories {
+        None => reader.num_episodes(),
+        Some(0) => return Err(bad_input("--trajectories must be at least 1")),
+        Some(n) if n > reader.num_episodes() => {
+            return Err(bad_input(format!(
+                "--trajectories {n}: {} holds only {} episodes",
+                args.file.display(),
+                reader.num_episodes()
+            )));
+        }
+        Some(n) => n,
+    };
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async {
         let mut client = client::connect(&args.server, args.token.as_deref())
@@ -76,16 +58,10 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
         // larger than memory).
         let (tx, rx) = tokio::sync::mpsc::channel::<Episode>(16);
         let reading = tokio::task::spawn_blocking(move || -> anyhow::Result<()> {
-            for episode in reader.episodes() {
+            for episode in reader.episodes().take(episodes) {
                 let episode = episode.map_err(|e| bad_input(e.to_string()))?;
-                let message = Episode {
-                    level_seed: episode.level_seed,
-                    observations: episode.obs.into(),
-                    actions: episode.actions.into(),
-                    terminated: episode.episode_return > 0.0,
-                    rewards: episode.rewards,
-                    ..header.clone()
-                };
+                // The same messages `train --serial` fills its copy of the table with.
+                let message = demo_message(&header, episode);
                 if tx.blocking_send(message).is_err() {
                     break; // the call failed; its status says why
                 }

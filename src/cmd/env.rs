@@ -1,19 +1,15 @@
 //! `headstart env`: replay actions on one level (JSON lines), and benchmark vector-env
 //! stepping. MiniGrid tasks run here; `procgen:` tasks are handed to `env_procgen`.
 
-use std::time::Instant;
-
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use headstart_envs::VecEnv;
 use headstart_envs::minigrid::{
     ActionOrder, MiniGridEnv, MiniGridVecEnv, RngKind, SeedRange, Task, VecEnvConfig,
 };
-use rand::{Rng, SeedableRng};
-use rand_pcg::Pcg64;
 use serde_json::json;
 
-use super::bad_input;
+use super::{bad_input, env_bench};
 
 #[derive(Subcommand)]
 pub enum EnvCommand {
@@ -202,26 +198,10 @@ fn write_replay(
     Ok(())
 }
 
-struct ThreadResult {
-    steps: u64,
-    episodes: u64,
-}
-
 fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     let task = parse_task(&args.task, args.max_steps)?;
     let rng_kind = parse_rng(&args.rng)?;
-    if args.envs == 0 {
-        return Err(bad_input("--envs must be at least 1"));
-    }
-    if args.threads == 0 || args.threads > args.envs {
-        return Err(bad_input(format!(
-            "--threads must be in 1..={} (the number of envs)",
-            args.envs
-        )));
-    }
-    if args.steps == 0 {
-        return Err(bad_input("--steps must be at least 1"));
-    }
+    env_bench::check_layout(args.envs, args.threads, args.steps)?;
     let levels =
         SeedRange::new(0, args.num_levels).map_err(|e| bad_input(format!("--num-levels: {e}")))?;
     let vector_steps = args.steps.div_ceil(args.envs as u64);
@@ -230,7 +210,7 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     let mut vec_envs = Vec::with_capacity(args.threads);
     let mut first_slot = 0;
     for t in 0..args.threads {
-        let num_envs = args.envs / args.threads + usize::from(t < args.envs % args.threads);
+        let num_envs = env_bench::envs_of_thread(args.envs, args.threads, t);
         let config = VecEnvConfig {
             task,
             rng_kind,
@@ -246,29 +226,9 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         first_slot += num_envs;
     }
 
-    let started = Instant::now();
-    let results: Vec<anyhow::Result<ThreadResult>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = vec_envs
-            .iter_mut()
-            .enumerate()
-            .map(|(t, vec_env)| {
-                scope.spawn(move || random_policy(vec_env, vector_steps, args.seed, t))
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("bench thread panicked"))
-            .collect()
-    });
-    let seconds = started.elapsed().as_secs_f64();
-    let (mut steps, mut episodes) = (0, 0);
-    for result in results {
-        let result = result?;
-        steps += result.steps;
-        episodes += result.episodes;
-    }
-
-    let steps_per_sec = steps as f64 / seconds;
+    let totals = env_bench::run_random(&mut vec_envs, vector_steps, args.seed)?;
+    let (steps, episodes, seconds) = (totals.steps, totals.episodes, totals.seconds);
+    let steps_per_sec = totals.steps_per_sec();
     let resets_per_sec = episodes as f64 / seconds;
     if args.json {
         let line = json!({
@@ -281,6 +241,8 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
             "seconds": seconds,
             "steps_per_sec": steps_per_sec,
             "resets_per_sec": resets_per_sec,
+            "cpu_seconds": totals.cpu_seconds,
+            "steps_per_cpu_sec": totals.steps_per_cpu_sec(),
         });
         println!("{line}");
     } else {
@@ -293,38 +255,10 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn random_policy(
-    vec_env: &mut MiniGridVecEnv,
-    vector_steps: u64,
-    seed: u64,
-    thread: usize,
-) -> anyhow::Result<ThreadResult> {
-    let mut policy =
-        Pcg64::seed_from_u64(seed ^ (thread as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
-    let mut actions = vec![0u8; vec_env.num_envs()];
-    let mut episodes = 0;
-    for _ in 0..vector_steps {
-        for action in &mut actions {
-            *action = policy.random_range(0..7);
-        }
-        vec_env.step(&actions)?;
-        episodes += vec_env.finished_episodes().len() as u64;
-    }
-    Ok(ThreadResult {
-        steps: vector_steps * vec_env.num_envs() as u64,
-        episodes,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn is_bad_input(error: &anyhow::Error) -> bool {
-        error
-            .chain()
-            .any(|cause| cause.is::<super::super::BadInput>())
-    }
+    use crate::cmd::is_bad_input;
 
     /// Replays the first episode of a committed Python fixture through `write_replay`: the
     /// printed images, reward bits and flags are Python's.

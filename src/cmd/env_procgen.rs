@@ -3,17 +3,13 @@
 //! scripts/python/procgen_reference.py prints identically from procgen's own Python env.
 
 use std::io::Write;
-use std::time::Instant;
 
 use anyhow::Context;
-use headstart_envs::VecEnv;
 use headstart_envs::procgen::{Game, LibenvHandle, NUM_ACTIONS, ProcgenOptions, ProcgenVecEnv};
-use rand::{Rng, SeedableRng};
-use rand_pcg::Pcg64;
 use serde::Serialize;
 use sha2::{Digest, Sha256};
 
-use super::bad_input;
+use super::{bad_input, env_bench};
 
 fn parse_game(task: &str) -> anyhow::Result<Game> {
     Game::from_task_id(task).map_err(|e| bad_input(format!("--task: {e}")))
@@ -134,18 +130,7 @@ pub struct BenchParams<'a> {
 /// load) happens before the clock starts.
 pub fn bench(params: &BenchParams) -> anyhow::Result<()> {
     let game = parse_game(params.task)?;
-    if params.envs == 0 {
-        return Err(bad_input("--envs must be at least 1"));
-    }
-    if params.threads == 0 || params.threads > params.envs {
-        return Err(bad_input(format!(
-            "--threads must be in 1..={} (the number of envs)",
-            params.envs
-        )));
-    }
-    if params.steps == 0 {
-        return Err(bad_input("--steps must be at least 1"));
-    }
+    env_bench::check_layout(params.envs, params.threads, params.steps)?;
     let num_levels = u32::try_from(params.num_levels)
         .ok()
         .filter(|n| *n <= i32::MAX as u32)
@@ -155,7 +140,7 @@ pub fn bench(params: &BenchParams) -> anyhow::Result<()> {
 
     let mut vec_envs = Vec::with_capacity(params.threads);
     for t in 0..params.threads {
-        let num_envs = params.envs / params.threads + usize::from(t < params.envs % params.threads);
+        let num_envs = env_bench::envs_of_thread(params.envs, params.threads, t);
         let options = ProcgenOptions {
             num_levels,
             rand_seed: rand_seed.wrapping_add(t as u32) & (i32::MAX as u32),
@@ -166,30 +151,9 @@ pub fn bench(params: &BenchParams) -> anyhow::Result<()> {
         );
     }
 
-    let started = Instant::now();
-    let results: Vec<anyhow::Result<ThreadResult>> = std::thread::scope(|scope| {
-        let workers: Vec<_> = vec_envs
-            .iter_mut()
-            .enumerate()
-            .map(|(t, env)| scope.spawn(move || random_policy(env, vector_steps, params.seed, t)))
-            .collect();
-        workers
-            .into_iter()
-            .map(|w| w.join().expect("bench thread panicked"))
-            .collect()
-    });
-    let seconds = started.elapsed().as_secs_f64();
-    let (mut steps, mut episodes, mut cpu_seconds) = (0, 0, Some(0.0));
-    for result in results {
-        let result = result?;
-        steps += result.steps;
-        episodes += result.episodes;
-        cpu_seconds = cpu_seconds.zip(result.cpu_seconds).map(|(a, b)| a + b);
-    }
-    let steps_per_sec = steps as f64 / seconds;
-    // Per CPU-second of the stepping threads: far less sensitive than wall time to other
-    // processes competing for the cores, so it is the figure to compare implementations by.
-    let steps_per_cpu_sec = cpu_seconds.map(|cpu| steps as f64 / cpu);
+    let totals = env_bench::run_random(&mut vec_envs, vector_steps, params.seed)?;
+    let (steps, episodes, seconds) = (totals.steps, totals.episodes, totals.seconds);
+    let steps_per_sec = totals.steps_per_sec();
     let layout = format!(
         "{} handles x ~{} envs, libenv num_threads=0",
         params.threads,
@@ -206,8 +170,8 @@ pub fn bench(params: &BenchParams) -> anyhow::Result<()> {
             "episodes": episodes,
             "seconds": seconds,
             "steps_per_sec": steps_per_sec,
-            "cpu_seconds": cpu_seconds,
-            "steps_per_cpu_sec": steps_per_cpu_sec,
+            "cpu_seconds": totals.cpu_seconds,
+            "steps_per_cpu_sec": totals.steps_per_cpu_sec(),
         });
         println!("{line}");
     } else {
@@ -219,62 +183,16 @@ pub fn bench(params: &BenchParams) -> anyhow::Result<()> {
     Ok(())
 }
 
-struct ThreadResult {
-    steps: u64,
-    episodes: u64,
-    /// CPU time this thread spent stepping (None where /proc is unavailable).
-    cpu_seconds: Option<f64>,
-}
-
-/// CPU time of the calling thread so far: the first field of Linux's
-/// `/proc/thread-self/schedstat` (nanoseconds on CPU, the same clock as C's
-/// `CLOCK_THREAD_CPUTIME_ID` that benches/procgen_c_harness.c reads).
-fn thread_cpu_seconds() -> Option<f64> {
-    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    let nanos: u64 = text.split_whitespace().next()?.parse().ok()?;
-    Some(nanos as f64 * 1e-9)
-}
-
-fn random_policy(
-    env: &mut ProcgenVecEnv,
-    vector_steps: u64,
-    seed: u64,
-    thread: usize,
-) -> anyhow::Result<ThreadResult> {
-    let cpu_start = thread_cpu_seconds();
-    let mut policy =
-        Pcg64::seed_from_u64(seed ^ (thread as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
-    let mut actions = vec![0u8; env.num_envs()];
-    let mut episodes = 0;
-    for _ in 0..vector_steps {
-        for action in &mut actions {
-            *action = policy.random_range(0..NUM_ACTIONS as u8);
-        }
-        env.step(&actions)?;
-        episodes += env.finished_episodes().len() as u64;
-    }
-    let cpu_seconds = thread_cpu_seconds()
-        .zip(cpu_start)
-        .map(|(end, start)| end - start);
-    Ok(ThreadResult {
-        steps: vector_steps * env.num_envs() as u64,
-        episodes,
-        cpu_seconds,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cmd::is_bad_input;
     use std::process::Command;
 
-    use headstart_envs::procgen::locate::python_interpreter;
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64;
 
-    fn is_bad_input(error: &anyhow::Error) -> bool {
-        error
-            .chain()
-            .any(|cause| cause.is::<super::super::BadInput>())
-    }
+    use headstart_envs::procgen::locate::python_interpreter;
 
     /// The replay lines are byte-identical to procgen's own Python env (through
     /// scripts/python/procgen_reference.py), across episode ends, for Ninja and Climber.

@@ -4,12 +4,25 @@
 //! the server's demos table, and publishes version v+1 (ARCHITECTURE.md, "The cycle").
 //! Optional BC pre-training (`--pretrain-steps`) runs before version 0 is published.
 //!
-//! Prints one JSON line per event on stdout (`connected`, `pretrained`, `published`,
-//! `update`, `stopped`); with `--run-dir` the `update` rows also go to `metrics.jsonl`.
+//! With `--run-dir` every update appends its row to `metrics.jsonl`, then writes
+//! `checkpoints/latest.safetensors` (the learner crate's checkpoint: weights, Adam, RNG,
+//! counters, config; plus the published version), then publishes: the server never serves a
+//! version the checkpoint is behind. A learner started on a run dir with a checkpoint
+//! resumes from it (`--fresh`: starts over) and drops the rows written after it.
+//!
+//! A lost server (a failed call, or one that no longer serves this learner's version after a
+//! restart) is reconnected with backoff; the learner then publishes its weights again as a
+//! new version, above any the actors saw, so none waits for a version that never comes (in
+//! sync mode an actor only collects on a version newer than its last rollout's, whose chunks
+//! the restarted server, or a learner that died holding them, has lost).
+//!
+//! Prints one JSON line per event on stdout (`connected`, `resumed`, `pretrained`,
+//! `published`, `republished`, `update`, `stopped`).
 
+use std::future::Future;
 use std::io::Write;
-use std::path::PathBuf;
-use std::time::Duration;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use candle_core::Device;
@@ -17,12 +30,15 @@ use clap::Args;
 use headstart_actor::client::{Client, connect};
 use headstart_envs::minigrid::Task;
 use headstart_envs::procgen::Game;
-use headstart_learner::{BcConfig, DemoBatch, Learner, LearnerConfig, PpoConfig};
+use headstart_learner::checkpoint::{read_checkpoint, truncate_metrics, write_atomic};
+use headstart_learner::{BcConfig, DemoBatch, Learner, LearnerConfig, LearnerError, PpoConfig};
 use headstart_policy::ModelSpec;
-use headstart_proto::v1::{NextRolloutRequest, SampleDemosRequest, StatsRequest, WeightsChunk};
+use headstart_proto::v1::{
+    NextRolloutRequest, RolloutBatch, SampleDemosRequest, StatsReply, StatsRequest, WeightsChunk,
+};
 use serde_json::{Value, json};
 use tokio_util::sync::CancellationToken;
-use tonic::Code;
+use tonic::{Code, Status};
 
 use super::bad_input;
 use super::learner_batch::{Prefetched, rollout_from_batch};
@@ -65,12 +81,19 @@ pub struct LearnerArgs {
     /// Override the preset's minibatches per epoch.
     #[arg(long)]
     pub minibatches: Option<usize>,
+    /// Override the preset's discount (Table A: MiniGrid 0.99, Procgen 0.999).
+    #[arg(long)]
+    pub gamma: Option<f64>,
     /// How long one NextRollout waits for missing actors before taking what is there.
     #[arg(long, default_value_t = 30_000)]
     pub rollout_timeout_ms: u32,
-    /// Where `metrics.jsonl` goes.
+    /// Where `metrics.jsonl` and `checkpoints/latest.safetensors` go; a checkpoint found
+    /// there is resumed from.
     #[arg(long)]
     pub run_dir: Option<PathBuf>,
+    /// Start over even if `--run-dir` holds a checkpoint (it and `metrics.jsonl` are replaced).
+    #[arg(long)]
+    pub fresh: bool,
     /// Bearer token for the server's write calls.
     #[arg(long, env = "HEADSTART_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
@@ -92,6 +115,9 @@ fn learner_config(args: &LearnerArgs) -> anyhow::Result<LearnerConfig> {
     }
     if let Some(minibatches) = args.minibatches {
         ppo.minibatches = minibatches;
+    }
+    if let Some(gamma) = args.gamma {
+        ppo.gamma = gamma;
     }
     if args.steps_per_update == 0
         || ppo.minibatches == 0
@@ -119,6 +145,11 @@ fn learner_config(args: &LearnerArgs) -> anyhow::Result<LearnerConfig> {
 
 pub fn run(args: LearnerArgs) -> anyhow::Result<()> {
     let config = learner_config(&args)?;
+    // The MiniGrid MLP's minibatches are small: one math thread is faster (bench train:
+    // 12.3k vs 8.9k frames/s end to end). The Procgen IMPALA net keeps candle's default pool.
+    if matches!(config.spec, ModelSpec::MinigridMlp { .. }) {
+        super::default_to_one_math_thread();
+    }
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -132,34 +163,159 @@ fn print(value: &Value) {
     let _ = out.flush();
 }
 
-/// Connects, retrying with backoff (100 ms doubling to 5 s) while the server is not up.
-async fn connect_with_backoff(
-    args: &LearnerArgs,
-    shutdown: &CancellationToken,
-) -> anyhow::Result<Option<Client>> {
-    let mut delay = Duration::from_millis(100);
-    loop {
-        match connect(&args.server, args.token.as_deref()).await {
-            Ok(client) => return Ok(Some(client)),
-            Err(error @ headstart_actor::ActorError::Connect { .. }) => {
-                tracing::warn!(%error, retry_in_ms = delay.as_millis() as u64, "buffer server unreachable");
+/// The learner's buffer server connection: every call that fails because the server went
+/// away (or restarted) reconnects with backoff (100 ms doubling to 5 s) and is made again.
+struct Link<'a> {
+    args: &'a LearnerArgs,
+    shutdown: CancellationToken,
+    client: Client,
+}
+
+/// A call failed because the server is gone or going (a restart), not because it refused.
+fn server_lost(status: &Status) -> bool {
+    matches!(
+        status.code(),
+        Code::Unavailable
+            | Code::Unknown
+            | Code::Cancelled
+            | Code::Aborted
+            | Code::DeadlineExceeded
+            | Code::Internal
+    )
+}
+
+impl<'a> Link<'a> {
+    /// Connects, retrying while the server is not up; None on shutdown.
+    async fn connect(
+        args: &'a LearnerArgs,
+        shutdown: &CancellationToken,
+    ) -> anyhow::Result<Option<Link<'a>>> {
+        let mut delay = Duration::from_millis(100);
+        loop {
+            match connect(&args.server, args.token.as_deref()).await {
+                Ok(client) => {
+                    return Ok(Some(Link {
+                        args,
+                        shutdown: shutdown.clone(),
+                        client,
+                    }));
+                }
+                Err(error @ headstart_actor::ActorError::Connect { .. }) => {
+                    tracing::warn!(%error, retry_in_ms = delay.as_millis() as u64, "buffer server unreachable");
+                }
+                Err(error) => return Err(error.into()),
             }
-            Err(error) => return Err(error.into()),
+            tokio::select! {
+                _ = tokio::time::sleep(delay) => {}
+                _ = shutdown.cancelled() => return Ok(None),
+            }
+            delay = (delay * 2).min(Duration::from_secs(5));
         }
+    }
+
+    /// Makes `rpc` until it succeeds or the server refuses it; None on shutdown while the
+    /// server is away.
+    async fn call<T, Fut>(
+        &mut self,
+        what: &'static str,
+        mut rpc: impl FnMut(Client) -> Fut,
+    ) -> anyhow::Result<Option<T>>
+    where
+        Fut: Future<Output = Result<tonic::Response<T>, Status>>,
+    {
+        loop {
+            match self.once(what, &mut rpc).await? {
+                Some(reply) => return Ok(Some(reply)),
+                None if self.reconnect().await? => {}
+                None => return Ok(None),
+            }
+        }
+    }
+
+    /// Makes `rpc` once: its reply, or None when the server was lost (the caller reconnects).
+    async fn once<T, Fut>(
+        &mut self,
+        what: &'static str,
+        rpc: &mut impl FnMut(Client) -> Fut,
+    ) -> anyhow::Result<Option<T>>
+    where
+        Fut: Future<Output = Result<tonic::Response<T>, Status>>,
+    {
+        match rpc(self.client.clone()).await {
+            Ok(reply) => Ok(Some(reply.into_inner())),
+            Err(status) if server_lost(&status) => {
+                tracing::warn!(%status, call = what, "buffer server lost");
+                Ok(None)
+            }
+            Err(status) => Err(anyhow::anyhow!("{what}: {status}")),
+        }
+    }
+
+    /// A fresh connection after a lost call (the channel would reconnect by itself, but a
+    /// fresh one also drops a broken HTTP/2 session); false on shutdown.
+    async fn reconnect(&mut self) -> anyhow::Result<bool> {
         tokio::select! {
-            _ = tokio::time::sleep(delay) => {}
-            _ = shutdown.cancelled() => return Ok(None),
+            _ = tokio::time::sleep(Duration::from_millis(100)) => {}
+            _ = self.shutdown.cancelled() => return Ok(false),
         }
-        delay = (delay * 2).min(Duration::from_secs(5));
+        match Link::connect(self.args, &self.shutdown).await? {
+            Some(fresh) => {
+                self.client = fresh.client;
+                Ok(true)
+            }
+            None => Ok(false),
+        }
+    }
+
+    async fn stats(&mut self) -> anyhow::Result<Option<StatsReply>> {
+        self.call(
+            "Stats",
+            |mut c| async move { c.stats(StatsRequest {}).await },
+        )
+        .await
     }
 }
 
-/// Publishes the current weights; returns (version, sha256 of the safetensors bytes).
-async fn publish(client: &mut Client, learner: &Learner) -> anyhow::Result<(u64, String)> {
-    use sha2::Digest;
-    let version = learner.counters().updates;
-    let blob = bytes::Bytes::from(learner.weights_bytes()?);
-    let sha256 = hex::encode(sha2::Sha256::digest(&blob));
+/// The learner's weights as published: safetensors bytes and their sha256.
+struct Blob {
+    bytes: bytes::Bytes,
+    sha256: String,
+}
+
+impl Blob {
+    /// The weights as `version` (their header names it; after a resume or a lost server it
+    /// is above the learner's update count, see the module doc).
+    fn of(learner: &Learner, version: u64) -> anyhow::Result<Blob> {
+        use sha2::Digest;
+        let bytes = bytes::Bytes::from(headstart_policy::encode_weights(
+            &learner.config().spec,
+            version,
+            &learner.params().tensor_map(),
+        )?);
+        let sha256 = hex::encode(sha2::Sha256::digest(&bytes));
+        Ok(Blob { bytes, sha256 })
+    }
+}
+
+/// Publishes the current weights as `version`; returns (served version, sha256 of the
+/// safetensors bytes), None on shutdown while the server is away.
+async fn publish(
+    link: &mut Link<'_>,
+    learner: &Learner,
+    version: u64,
+) -> anyhow::Result<Option<(u64, String)>> {
+    publish_blob(link, learner, version, Blob::of(learner, version)?).await
+}
+
+async fn publish_blob(
+    link: &mut Link<'_>,
+    learner: &Learner,
+    version: u64,
+    Blob {
+        bytes: blob,
+        sha256,
+    }: Blob,
+) -> anyhow::Result<Option<(u64, String)>> {
     let total_len = blob.len() as u64;
     const CHUNK: usize = 1 << 20;
     let chunks: Vec<WeightsChunk> = (0..blob.len().div_ceil(CHUNK))
@@ -178,39 +334,51 @@ async fn publish(client: &mut Client, learner: &Learner) -> anyhow::Result<(u64,
             data: blob.slice(i * CHUNK..((i + 1) * CHUNK).min(blob.len())),
         })
         .collect();
-    let ack = client
-        .publish_weights(tokio_stream::iter(chunks))
+    let ack = link
+        .call("PublishWeights", |mut c| {
+            let chunks = chunks.clone();
+            async move { c.publish_weights(tokio_stream::iter(chunks)).await }
+        })
         .await
         .with_context(|| format!("publishing weights version {version}"))?;
-    Ok((ack.into_inner().version, sha256))
+    Ok(ack.map(|ack| (ack.version, sha256)))
 }
 
-/// `count` BC batches from the server's demos table; None when the table is empty.
+/// `count` BC batches from the server's demos table; None when the table is empty (or on
+/// shutdown while the server is away).
 async fn fetch_demos(
-    client: &mut Client,
+    link: &mut Link<'_>,
     config: &LearnerConfig,
     first_step: u64,
     count: usize,
 ) -> anyhow::Result<Option<Prefetched>> {
     let mut batches = Vec::with_capacity(count);
     for k in 0..count as u64 {
-        // One seed per BC step, from the run seed: the draws are reproducible.
-        let seed = config.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ (first_step + k);
+        // One seed per BC step, from the run seed and the BC step count (checkpointed): the
+        // draws are reproducible, across a resume too.
+        let seed = headstart_learner::bc::bc_sample_seed(config.seed, first_step + k);
         let request = SampleDemosRequest {
             batch_size: config.bc.batch_size as u32,
             seed,
         };
-        match client.sample_demos(request).await {
-            Ok(reply) => {
-                let reply = reply.into_inner();
-                batches.push(DemoBatch {
-                    obs: reply.observations.to_vec(),
-                    actions: reply.actions.to_vec(),
-                });
-            }
-            Err(status) if status.code() == Code::FailedPrecondition => return Ok(None),
-            Err(status) => return Err(anyhow::anyhow!("SampleDemos: {status}")),
-        }
+        let reply = link
+            .call("SampleDemos", |mut c| async move {
+                match c.sample_demos(request).await {
+                    // An empty table is an answer, not a failure.
+                    Err(status) if status.code() == Code::FailedPrecondition => {
+                        Ok(tonic::Response::new(None))
+                    }
+                    other => other.map(|r| r.map(Some)),
+                }
+            })
+            .await?;
+        let Some(Some(reply)) = reply else {
+            return Ok(None);
+        };
+        batches.push(DemoBatch {
+            obs: reply.observations.to_vec(),
+            actions: reply.actions.to_vec(),
+        });
     }
     Ok(Some(Prefetched::new(config.spec.obs_len(), batches)))
 }
@@ -218,7 +386,7 @@ async fn fetch_demos(
 /// Runs `steps` BC steps on fetched rows (in groups, so memory stays small); returns the
 /// mean loss, or None when the demos table is empty.
 async fn bc_phase(
-    client: &mut Client,
+    link: &mut Link<'_>,
     mut learner: Learner,
     steps: usize,
 ) -> anyhow::Result<(Learner, Option<f64>)> {
@@ -227,7 +395,7 @@ async fn bc_phase(
     while done < steps {
         let group = (steps - done).min(100);
         let first = learner.counters().bc_steps;
-        let Some(mut demos) = fetch_demos(client, learner.config(), first, group).await? else {
+        let Some(mut demos) = fetch_demos(link, learner.config(), first, group).await? else {
             return Ok((learner, None));
         };
         let (back, loss) = tokio::task::spawn_blocking(move || {
@@ -242,40 +410,242 @@ async fn bc_phase(
     Ok((learner, (steps > 0).then(|| total / steps as f64)))
 }
 
+/// Where the learner's state goes: `<run-dir>/checkpoints/latest.safetensors`.
+struct Checkpoints {
+    path: PathBuf,
+}
+
+/// What the service learner keeps beside the learner crate's state in a checkpoint.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Saved {
+    role: String,
+    /// The version published with these weights.
+    version: u64,
+    /// Seconds of training before this checkpoint, over all of the run's learner processes.
+    wall_s: f64,
+}
+
+impl Checkpoints {
+    fn save(&self, learner: &Learner, version: u64, wall_s: f64) -> anyhow::Result<()> {
+        let saved = Saved {
+            role: "learner".into(),
+            version,
+            wall_s,
+        };
+        let bytes = learner.checkpoint_bytes(&serde_json::to_value(saved)?)?;
+        write_atomic(&self.path, &bytes)
+            .with_context(|| format!("writing checkpoint {}", self.path.display()))
+    }
+
+    /// The checkpoint's learner and what was saved with it; a checkpoint of other arguments
+    /// or another role is bad input.
+    fn load(&self, config: &LearnerConfig) -> anyhow::Result<(Learner, Saved)> {
+        let place = self.path.display();
+        let (learner, extra) = read_checkpoint(&self.path, &Device::Cpu).map_err(|e| match e {
+            LearnerError::Checkpoint { .. } | LearnerError::Config { .. } => {
+                bad_input(format!("{e} (--fresh starts over)"))
+            }
+            other => anyhow::Error::new(other).context(format!("reading checkpoint {place}")),
+        })?;
+        let saved: Saved = serde_json::from_value(extra)
+            .ok()
+            .filter(|s: &Saved| s.role == "learner")
+            .ok_or_else(|| {
+                bad_input(format!(
+                    "checkpoint {place} is not a learner role's (--fresh starts over)"
+                ))
+            })?;
+        if learner.config() != config {
+            return Err(bad_input(format!(
+                "checkpoint {place} was written with other arguments (saved {:?}, given {config:?}; --fresh starts over)",
+                learner.config()
+            )));
+        }
+        Ok((learner, saved))
+    }
+}
+
+/// The first version of this process: above the checkpoint's (a resumed learner's weights
+/// go out as a new version, see the module doc) and above whatever the server serves.
+fn first_version(resumed: Option<u64>, stats: &StatsReply) -> u64 {
+    let after_checkpoint = resumed.map_or(0, |v| v + 1);
+    if stats.weights_served {
+        after_checkpoint.max(stats.weights_version + 1)
+    } else {
+        after_checkpoint
+    }
+}
+
+/// Progress that lives beside the learner: the version it serves and the training time.
+struct Run {
+    version: u64,
+    wall_before: f64,
+    started: Instant,
+    checkpoints: Option<Checkpoints>,
+}
+
+impl Run {
+    fn wall_s(&self) -> f64 {
+        self.wall_before + self.started.elapsed().as_secs_f64()
+    }
+
+    fn checkpoint(&self, learner: &Learner) -> anyhow::Result<()> {
+        match &self.checkpoints {
+            Some(c) => c.save(learner, self.version, self.wall_s()),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Before waiting for rollouts of `run.version`: if the server does not serve it (it
+/// restarted, or a publish was lost with it), checkpoint and publish the weights again as a
+/// new version. None on shutdown.
+async fn ensure_served(
+    link: &mut Link<'_>,
+    learner: &Learner,
+    run: &mut Run,
+) -> anyhow::Result<Option<()>> {
+    loop {
+        let Some(stats) = link.stats().await? else {
+            return Ok(None);
+        };
+        if stats.weights_served && stats.weights_version == run.version {
+            return Ok(Some(()));
+        }
+        let lost = run.version;
+        run.version = first_version(Some(run.version), &stats);
+        tracing::warn!(
+            lost,
+            served = stats.weights_served.then_some(stats.weights_version),
+            version = run.version,
+            "the server does not serve this learner's version; publishing it again"
+        );
+        run.checkpoint(learner)?;
+        let Some((version, sha256)) = publish(link, learner, run.version).await? else {
+            return Ok(None);
+        };
+        print(&json!({
+            "event": "republished",
+            "version": version,
+            "lost": lost,
+            "weights_sha256": sha256,
+        }));
+    }
+}
+
+/// Opens `metrics.jsonl`: appended to after the rows past `resumed_updates` are dropped,
+/// or created empty.
+fn open_metrics(dir: &Path, resumed_updates: Option<u64>) -> anyhow::Result<std::fs::File> {
+    let path = dir.join("metrics.jsonl");
+    let opened = match resumed_updates {
+        Some(updates) => {
+            truncate_metrics(&path, "update", updates)
+                .with_context(|| format!("dropping rows past update {updates}"))?;
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&path)
+        }
+        None => std::fs::File::create(&path),
+    };
+    opened.with_context(|| format!("opening {}", path.display()))
+}
+
 async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
     let shutdown = CancellationToken::new();
     tokio::spawn(super::actor::cancel_on_signal(shutdown.clone()));
-    let mut metrics = match &args.run_dir {
+    let checkpoints = match &args.run_dir {
         Some(dir) => {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-            let path = dir.join("metrics.jsonl");
-            Some(
-                std::fs::File::create(&path)
-                    .with_context(|| format!("creating {}", path.display()))?,
-            )
+            let folder = dir.join("checkpoints");
+            std::fs::create_dir_all(&folder)
+                .with_context(|| format!("creating {}", folder.display()))?;
+            Some(Checkpoints {
+                path: folder.join("latest.safetensors"),
+            })
         }
         None => None,
     };
-    let Some(mut client) = connect_with_backoff(&args, &shutdown).await? else {
+    let resumed = match &checkpoints {
+        Some(c) if c.path.exists() && args.fresh => {
+            // Gone now, not at the first update: a restart before that must not resume it.
+            std::fs::remove_file(&c.path)
+                .with_context(|| format!("removing {}", c.path.display()))?;
+            None
+        }
+        Some(c) if c.path.exists() => Some(c.load(&config)?),
+        _ => None,
+    };
+    let mut metrics = match &args.run_dir {
+        Some(dir) => Some(open_metrics(
+            dir,
+            resumed.as_ref().map(|(l, _)| l.counters().updates),
+        )?),
+        None => None,
+    };
+    let Some(mut link) = Link::connect(&args, &shutdown).await? else {
         return Ok(());
     };
     print(&json!({"event": "connected", "server": args.server}));
-    let mut learner = Learner::new(config.clone(), &Device::Cpu)?;
-    if args.pretrain_steps > 0 {
-        let (back, loss) = tokio::select! {
-            pretrained = bc_phase(&mut client, learner, args.pretrain_steps) => pretrained?,
-            // Pre-training takes thousands of steps: a stop request must not wait for them.
-            _ = shutdown.cancelled() => return Ok(()),
-        };
-        learner = back;
-        let Some(loss) = loss else {
-            anyhow::bail!(
-                "--pretrain-steps needs demonstrations, the server's demos table is empty"
+    let Some(stats) = link.stats().await? else {
+        return Ok(());
+    };
+    let (mut learner, mut run) = match resumed {
+        Some((learner, saved)) => {
+            let counters = learner.counters();
+            let run = Run {
+                version: first_version(Some(saved.version), &stats),
+                wall_before: saved.wall_s,
+                started: Instant::now(),
+                checkpoints,
+            };
+            tracing::info!(
+                checkpoint_version = saved.version,
+                version = run.version,
+                updates = counters.updates,
+                frames = counters.frames,
+                "resuming from the checkpoint"
             );
-        };
-        print(&json!({"event": "pretrained", "steps": args.pretrain_steps, "bc_loss": loss}));
-    }
-    let (version, sha256) = publish(&mut client, &learner).await?;
+            print(&json!({
+                "event": "resumed",
+                "version": run.version,
+                "checkpoint_version": saved.version,
+                "update": counters.updates,
+                "frames": counters.frames,
+                "bc_steps": counters.bc_steps,
+            }));
+            (learner, run)
+        }
+        None => {
+            let mut learner = Learner::new(config.clone(), &Device::Cpu)?;
+            let run = Run {
+                version: first_version(None, &stats),
+                wall_before: 0.0,
+                started: Instant::now(),
+                checkpoints,
+            };
+            if args.pretrain_steps > 0 {
+                let (back, loss) = tokio::select! {
+                    pretrained = bc_phase(&mut link, learner, args.pretrain_steps) => pretrained?,
+                    // Pre-training takes thousands of steps: a stop request must not wait for them.
+                    _ = shutdown.cancelled() => return Ok(()),
+                };
+                learner = back;
+                let Some(loss) = loss else {
+                    anyhow::bail!(
+                        "--pretrain-steps needs demonstrations, the server's demos table is empty"
+                    );
+                };
+                print(
+                    &json!({"event": "pretrained", "steps": args.pretrain_steps, "bc_loss": loss}),
+                );
+            }
+            (learner, run)
+        }
+    };
+    run.checkpoint(&learner)?;
+    let Some((version, sha256)) = publish(&mut link, &learner, run.version).await? else {
+        return Ok(());
+    };
     print(&json!({"event": "published", "version": version, "weights_sha256": sha256}));
     loop {
         let counters = learner.counters();
@@ -283,22 +653,42 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
         {
             break;
         }
+        // Where an update's wall time goes, reported per row (`phase_ms`).
+        let waiting_since = std::time::Instant::now();
+        let served = tokio::select! {
+            served = ensure_served(&mut link, &learner, &mut run) => served?,
+            _ = shutdown.cancelled() => break,
+        };
+        if served.is_none() {
+            break;
+        }
         let request = NextRolloutRequest {
-            version: counters.updates,
+            version: run.version,
             steps: args.steps_per_update as u32,
             timeout_ms: args.rollout_timeout_ms,
         };
+        let mut next_rollout = |mut c: Client| async move { c.next_rollout(request).await };
         let batch = tokio::select! {
-            reply = client.next_rollout(request) => reply.context("NextRollout")?.into_inner(),
+            reply = link.once("NextRollout", &mut next_rollout) => reply?,
             _ = shutdown.cancelled() => break,
+        };
+        let Some(batch) = batch else {
+            // Not made again as it is: a restarted server has lost this version's weights
+            // and rollouts, which ensure_served, at the top of the loop, sees to.
+            if !link.reconnect().await? {
+                break;
+            }
+            continue;
         };
         if batch.chunks.is_empty() {
             tracing::warn!(
-                version = counters.updates,
+                version = run.version,
                 "no rollouts arrived before the timeout; waiting again"
             );
             continue;
         }
+        let rollout_wait = waiting_since.elapsed();
+        let ppo_since = std::time::Instant::now();
         let rollout = rollout_from_batch(&batch, config.spec.obs_len())?;
         let (back, stats) = tokio::task::spawn_blocking(move || {
             let stats = learner.ppo_update(&rollout);
@@ -307,26 +697,36 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
         .await?;
         learner = back;
         let stats = stats?;
-        let (back, bc_loss) = bc_phase(&mut client, learner, args.bc_batches).await?;
+        let ppo_time = ppo_since.elapsed();
+        let bc_since = std::time::Instant::now();
+        let (back, bc_loss) = bc_phase(&mut link, learner, args.bc_batches).await?;
         learner = back;
-        let (version, sha256) = publish(&mut client, &learner).await?;
-        let server = client
-            .stats(StatsRequest {})
-            .await
-            .context("Stats")?
-            .into_inner();
+        let bc_time = bc_since.elapsed();
+        let Some(server) = link.stats().await? else {
+            return Ok(());
+        };
+        let trained_on = run.version;
+        run.version += 1;
+        let blob = Blob::of(&learner, run.version)?;
         let after = learner.counters();
-        let row = json!({
+        let lags: Vec<u64> = batch
+            .chunks
+            .iter()
+            .map(|c| trained_on.saturating_sub(c.policy_version))
+            .collect();
+        let mut row = json!({
             "event": "update",
             "update": after.updates,
-            "policy_version": counters.updates,
-            "published": version,
-            "weights_sha256": sha256,
+            "policy_version": trained_on,
+            "published": run.version,
             "frames": after.frames,
             "chunks": batch.chunks.len(),
             "steps": rollout_steps(&batch),
             "timed_out": batch.timed_out,
             "dropped_stale": batch.dropped_stale,
+            "policy_lag_min": lags.iter().min(),
+            "policy_lag_avg": lags.iter().sum::<u64>() as f64 / lags.len() as f64,
+            "policy_lag_max": lags.iter().max(),
             "policy_loss": stats.policy_loss,
             "value_loss": stats.value_loss,
             "entropy": stats.entropy,
@@ -336,24 +736,55 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
             "bc_loss": bc_loss,
             "bc_steps": after.bc_steps,
             "return_mean100": server.return_mean100,
+            // `demo_rows` is the Stats field's name, `demos_rows` the metrics column's.
             "demo_rows": server.demo_rows,
+            "demos_rows": server.demo_rows,
+            "actors_alive": server.actors_alive,
+            "server_frames": server.frames,
+            "wall_s": run.wall_s(),
+            "weights_sha256": &blob.sha256,
+            // Waiting for this version's rollouts (actors stepping, transport), the PPO
+            // epochs, the BC batches (SampleDemos included); checkpoint and publish follow.
+            "phase_ms": {
+                "rollout_wait": rollout_wait.as_secs_f64() * 1e3,
+                "ppo": ppo_time.as_secs_f64() * 1e3,
+                "bc": bc_time.as_secs_f64() * 1e3,
+            },
         });
+        if let Some(evaluation) = &server.latest_evaluation {
+            row["test_return"] = evaluation.mean_return.into();
+            row["test_success"] = evaluation.success_rate.into();
+            row["test_policy_version"] = evaluation.policy_version.into();
+        }
+        // Row, then checkpoint, then publish: a crash between any two leaves a checkpoint
+        // that the rows past it are dropped against, and no served version ahead of it.
         if let Some(file) = metrics.as_mut() {
             writeln!(file, "{row}").context("writing metrics.jsonl")?;
+            file.flush().context("writing metrics.jsonl")?;
+        }
+        run.checkpoint(&learner)?;
+        if publish_blob(&mut link, &learner, run.version, blob)
+            .await?
+            .is_none()
+        {
+            return Ok(());
         }
         print(&row);
     }
+    // A stop between updates: the state is the last checkpoint's, with the time trained.
+    run.checkpoint(&learner)?;
     let counters = learner.counters();
     print(&json!({
         "event": "stopped",
         "updates": counters.updates,
         "frames": counters.frames,
         "bc_steps": counters.bc_steps,
+        "version": run.version,
     }));
     Ok(())
 }
 
-fn rollout_steps(batch: &headstart_proto::v1::RolloutBatch) -> u64 {
+fn rollout_steps(batch: &RolloutBatch) -> u64 {
     batch
         .chunks
         .iter()

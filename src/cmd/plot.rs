@@ -1,5 +1,7 @@
 //! `headstart plot RUN_DIR...`: `curve.png` (return_mean100 against frames) from each run
 //! folder's `metrics.jsonl`; `headstart train` writes the same file at the end of a run.
+//! `--x wall` puts wall-clock seconds (the rows' `wall_s`) on the x axis instead
+//! (`curve-wall.png`); `--out F.png` draws all the runs into one chart with a legend.
 
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -15,9 +17,107 @@ pub struct PlotArgs {
     /// Run folders holding a `metrics.jsonl`.
     #[arg(required = true)]
     pub runs: Vec<PathBuf>,
+    /// The x axis: `frames` or `wall` (seconds since the run started).
+    #[arg(long, default_value = "frames")]
+    pub x: XAxis,
+    /// Draw every run into this one PNG (legend: the folder names) instead of one per run.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// What a chart's x axis measures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum XAxis {
+    /// Environment frames.
+    Frames,
+    /// Wall-clock seconds (`wall_s`).
+    Wall,
+}
+
+impl XAxis {
+    pub fn name(self) -> &'static str {
+        match self {
+            XAxis::Frames => "frames",
+            XAxis::Wall => "wall",
+        }
+    }
+
+    fn label(self) -> &'static str {
+        match self {
+            XAxis::Frames => "frames",
+            XAxis::Wall => "wall-clock seconds",
+        }
+    }
+}
+
+/// One run's curve: (frames, wall_s, return_mean100) of every row with a return.
+pub struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64, f64)>,
+}
+
+impl Series {
+    /// Reads `dir/metrics.jsonl`.
+    pub fn read(dir: &Path, label: &str) -> anyhow::Result<Series> {
+        let metrics = dir.join("metrics.jsonl");
+        if !metrics.is_file() {
+            return Err(bad_input(format!("{}: no metrics.jsonl", dir.display())));
+        }
+        Ok(Series {
+            label: label.to_owned(),
+            points: read_rows(&metrics)?,
+        })
+    }
+
+    fn xy(&self, axis: XAxis) -> Vec<(f64, f64)> {
+        self.points
+            .iter()
+            .map(|&(frames, wall, ret)| match axis {
+                XAxis::Frames => (frames, ret),
+                XAxis::Wall => (wall, ret),
+            })
+            .collect()
+    }
+}
+
+fn folder_label(dir: &Path) -> String {
+    dir.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| dir.display().to_string())
 }
 
 pub fn run(args: PlotArgs) -> anyhow::Result<()> {
+    if let Some(out) = &args.out {
+        let series = args
+            .runs
+            .iter()
+            .map(|dir| Series::read(dir, &folder_label(dir)))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let title = format!("return_mean100 vs {}", args.x.label());
+        write_chart(&series, args.x, &title, out)?;
+        println!(
+            "{}",
+            serde_json::json!({"curve": out.display().to_string(), "runs": series.len()})
+        );
+        return Ok(());
+    }
+    if args.x == XAxis::Wall {
+        for dir in &args.runs {
+            let series = Series::read(dir, &folder_label(dir))?;
+            let out = dir.join("curve-wall.png");
+            write_chart(
+                std::slice::from_ref(&series),
+                XAxis::Wall,
+                &series.label,
+                &out,
+            )?;
+            println!(
+                "{}",
+                serde_json::json!({"curve": out.display().to_string(), "points": series.points.len()})
+            );
+        }
+        return Ok(());
+    }
     for dir in &args.runs {
         let metrics = dir.join("metrics.jsonl");
         if !metrics.is_file() {
@@ -40,22 +140,10 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
 
 /// (frames, return_mean100) of every row that has both.
 pub fn read_curve(metrics: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
-    let file =
-        std::fs::File::open(metrics).with_context(|| format!("opening {}", metrics.display()))?;
-    let mut points = Vec::new();
-    for (n, line) in std::io::BufReader::new(file).lines().enumerate() {
-        let line = line?;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let row: serde_json::Value = serde_json::from_str(&line)
-            .map_err(|e| bad_input(format!("{} line {}: {e}", metrics.display(), n + 1)))?;
-        if let (Some(frames), Some(ret)) = (row["frames"].as_f64(), row["return_mean100"].as_f64())
-        {
-            points.push((frames, ret));
-        }
-    }
-    Ok(points)
+    Ok(read_rows(metrics)?
+        .into_iter()
+        .map(|(frames, _, ret)| (frames, ret))
+        .collect())
 }
 
 /// A line chart of `points` (frames, return) as a PNG.
@@ -82,6 +170,86 @@ pub fn write_curve(points: &[(f64, f64)], title: &str, path: &Path) -> anyhow::R
         .map_err(plot_error)?;
     chart
         .draw_series(LineSeries::new(points.iter().copied(), &BLUE))
+        .map_err(plot_error)?;
+    root.present().map_err(plot_error)?;
+    Ok(())
+}
+
+/// (frames, wall_s or NaN, return_mean100) of every row that has frames and a return.
+fn read_rows(metrics: &Path) -> anyhow::Result<Vec<(f64, f64, f64)>> {
+    let file =
+        std::fs::File::open(metrics).with_context(|| format!("opening {}", metrics.display()))?;
+    let mut points = Vec::new();
+    for (n, line) in std::io::BufReader::new(file).lines().enumerate() {
+        let line = line?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let row: serde_json::Value = serde_json::from_str(&line)
+            .map_err(|e| bad_input(format!("{} line {}: {e}", metrics.display(), n + 1)))?;
+        if let (Some(frames), Some(ret)) = (row["frames"].as_f64(), row["return_mean100"].as_f64())
+        {
+            points.push((frames, row["wall_s"].as_f64().unwrap_or(f64::NAN), ret));
+        }
+    }
+    Ok(points)
+}
+
+/// Colours of the series in a chart, in order.
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+];
+
+/// Several runs' return_mean100 against `axis` in one PNG, with a legend.
+pub fn write_chart(series: &[Series], axis: XAxis, title: &str, path: &Path) -> anyhow::Result<()> {
+    let curves: Vec<(String, Vec<(f64, f64)>)> = series
+        .iter()
+        .map(|s| {
+            let xy = s.xy(axis).into_iter().filter(|p| p.0.is_finite()).collect();
+            (s.label.clone(), xy)
+        })
+        .collect();
+    let all = curves.iter().flat_map(|(_, xy)| xy.iter());
+    let max_x = all.clone().map(|p| p.0).fold(1e-9, f64::max);
+    let (lo, hi) = all
+        .map(|p| p.1)
+        .fold((0.0f64, 1.0f64), |(lo, hi), r| (lo.min(r), hi.max(r)));
+    let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(plot_error)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..max_x, lo..hi)
+        .map_err(plot_error)?;
+    chart
+        .configure_mesh()
+        .x_desc(axis.label())
+        .y_desc("return_mean100")
+        .draw()
+        .map_err(plot_error)?;
+    for (i, (label, xy)) in curves.into_iter().enumerate() {
+        let colour = PALETTE[i % PALETTE.len()];
+        chart
+            .draw_series(LineSeries::new(xy, colour.stroke_width(2)))
+            .map_err(plot_error)?
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
         .map_err(plot_error)?;
     root.present().map_err(plot_error)?;
     Ok(())

@@ -2,27 +2,48 @@
 //! debugging and tests. Writes `<run-dir>/metrics.jsonl` (one JSON object per PPO update) and
 //! `<run-dir>/checkpoint.safetensors` (every `--checkpoint-every` updates and at the end);
 //! `--resume` continues a run from its checkpoint, bit-identically.
+//!
+//! With `--demos`, BC samples the buffer server's own RAPID demos table (one in this
+//! process), filled as `headstart demos submit` fills the server and fed every update's
+//! finished episodes in the server's canonical order, so a sync service run with the same
+//! seed and envs gives the same weights (README, "Determinism"). The checkpoint does not
+//! carry the table: `--resume` refills it from the dataset and the replayed episodes.
 
-use std::fs::{File, OpenOptions};
-use std::io::{BufRead, BufReader, Write};
+use std::fs::OpenOptions;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
+use headstart_buffer_server::config::DemosConfig;
+use headstart_buffer_server::demos::dataset::{demo_message, episode_header};
+use headstart_buffer_server::demos::{DemoTable, Origin, TableError, canonical_order};
 use headstart_envs::VecEnv;
 use headstart_envs::minigrid::{
     ActionOrder, MiniGridVecEnv, RngKind, SeedRange, Task, VecEnvConfig,
 };
 use headstart_envs::procgen::{Game, ProcgenOptions, ProcgenVecEnv};
-use headstart_learner::bc::DemoSource;
+use headstart_learner::bc::{DemoBuffer, FinishedEpisode};
 use headstart_learner::checkpoint::write_atomic;
 use headstart_learner::metrics::MetricsRow;
 use headstart_learner::serial::{SerialConfig, SerialRun};
-use headstart_learner::{BcConfig, DemoTable, LearnerConfig, LearnerError, PpoConfig};
+use headstart_learner::{BcConfig, DemoBatch, LearnerConfig, LearnerError, PpoConfig};
 use headstart_policy::ModelSpec;
 use headstart_proto::dataset::DatasetReader;
+use headstart_proto::v1::{Episode, EpisodeSource};
+use sha2::Digest;
 
 use super::bad_input;
+
+/// How a service-mode run's actors send episodes and rollout chunks to the buffer server.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum TransportArg {
+    /// The server's shared-memory uplink (`buffer-server --shm`, a name unique to the run);
+    /// heartbeats acknowledge it, weights and control stay on gRPC.
+    Shm,
+    /// SubmitEpisodes / SubmitRollouts calls.
+    Grpc,
+}
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
@@ -35,6 +56,10 @@ pub struct TrainArgs {
     /// Service mode: the buffer server's address (port 0: any free port).
     #[arg(long, default_value = "127.0.0.1:0")]
     pub listen: String,
+    /// Service mode: the actors' uplink for episodes and rollout chunks (every role runs
+    /// on this host, so shared memory by default).
+    #[arg(long, value_enum, default_value = "shm")]
+    pub transport: TransportArg,
     /// Run the env and the learner in this process (no network).
     #[arg(long)]
     pub serial: bool,
@@ -180,7 +205,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     match family {
         Family::Minigrid(task) => {
             let demos = match &args.demos {
-                Some(path) => Some(load_demos(path, task.info.gym_id, Some(action_order))?),
+                Some(path) => Some(load_demos(
+                    path,
+                    task.info.gym_id,
+                    Some(action_order),
+                    args.seed,
+                )?),
                 None => None,
             };
             let levels = SeedRange::new(0, args.num_train_levels)
@@ -198,7 +228,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         }
         Family::Procgen(game) => {
             let demos = match &args.demos {
-                Some(path) => Some(load_demos(path, &format!("procgen-{}", game.name()), None)?),
+                Some(path) => Some(load_demos(
+                    path,
+                    &format!("procgen-{}", game.name()),
+                    None,
+                    args.seed,
+                )?),
                 None => None,
             };
             // The paper's Procgen training levels: 200 levels from 0, easy mode.
@@ -220,7 +255,7 @@ fn drive<E: VecEnv>(
     args: &TrainArgs,
     config: SerialConfig,
     env: E,
-    mut demos: Option<DemoTable>,
+    mut demos: Option<SerialDemos>,
     run_dir: &Path,
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(run_dir)
@@ -235,8 +270,8 @@ fn drive<E: VecEnv>(
                 checkpoint.display()
             ))
         })?;
-        let mut run =
-            SerialRun::resume(&bytes, env, &device).map_err(|e| resume_error(&checkpoint, e))?;
+        let mut run = SerialRun::resume(&bytes, env, &device, demo_buffer(&mut demos))
+            .map_err(|e| resume_error(&checkpoint, e))?;
         // The checkpoint must come from a run with these arguments (only --max-steps may change).
         let saved = SerialConfig {
             max_frames: config.max_frames,
@@ -262,7 +297,7 @@ fn drive<E: VecEnv>(
         .open(&metrics_path)
         .with_context(|| format!("opening {}", metrics_path.display()))?;
 
-    if let Some(loss) = run.pretrain(demo_source(&mut demos))? {
+    if let Some(loss) = run.pretrain(demo_buffer(&mut demos))? {
         tracing::info!(
             pretrain_steps = args.pretrain_steps,
             loss,
@@ -271,8 +306,12 @@ fn drive<E: VecEnv>(
     }
     let mut last: Option<MetricsRow> = None;
     while !run.done() {
-        let row = run.update(demo_source(&mut demos))?;
-        writeln!(metrics, "{}", serde_json::to_string(&row)?)?;
+        let row = run.update(demo_buffer(&mut demos))?;
+        // The learner role's `weights_sha256`: the weights published as this version.
+        let weights = run.learner().weights_bytes()?;
+        let mut line = serde_json::to_value(&row)?;
+        line["weights_sha256"] = hex::encode(sha2::Sha256::digest(&weights)).into();
+        writeln!(metrics, "{line}")?;
         metrics.flush()?;
         if args.checkpoint_every > 0 && row.updates.is_multiple_of(args.checkpoint_every) {
             write_atomic(&checkpoint, &run.checkpoint_bytes()?)?;
@@ -312,32 +351,72 @@ fn resume_error(path: &Path, e: LearnerError) -> anyhow::Error {
 }
 
 /// Keeps only the metrics rows up to `updates` (rows written after the last checkpoint are
-/// regenerated, identically, by the resumed run).
+/// regenerated, identically, by the resumed run); the learner role resumes the same way.
 fn truncate_metrics(path: &Path, updates: u64) -> anyhow::Result<()> {
-    let Ok(file) = File::open(path) else {
-        return Ok(());
-    };
-    let mut kept = String::new();
-    for line in BufReader::new(file).lines() {
-        let line = line?;
-        let row: MetricsRow =
-            serde_json::from_str(&line).with_context(|| format!("parsing {}", path.display()))?;
-        if row.updates <= updates {
-            kept.push_str(&line);
-            kept.push('\n');
-        }
-    }
-    write_atomic(path, kept.as_bytes())?;
-    Ok(())
+    headstart_learner::checkpoint::truncate_metrics(path, "updates", updates)
+        .with_context(|| format!("dropping rows past update {updates}"))
 }
 
-/// Loads a demo dataset into memory, checking it was recorded on `env_id` (and, for
-/// MiniGrid, with this action order).
+/// The serial run's demos table: the buffer server's table type, with the server's default
+/// settings (seeded by the run seed, as `headstart train` seeds its server's table).
+struct SerialDemos {
+    table: DemoTable,
+    obs_len: usize,
+    /// What every online episode's message carries (env id, level RNG, action order, obs).
+    online: Episode,
+}
+
+impl DemoBuffer for SerialDemos {
+    fn num_rows(&self) -> usize {
+        self.table.rows()
+    }
+
+    fn obs_len(&self) -> usize {
+        self.obs_len
+    }
+
+    fn sample_seeded(&mut self, batch_size: usize, seed: u64) -> Result<DemoBatch, LearnerError> {
+        let (obs, actions) = self.table.sample(batch_size, seed).map_err(|e| match e {
+            TableError::Empty => LearnerError::Demos("the demos table is empty".into()),
+            other => LearnerError::Demos(other.to_string()),
+        })?;
+        Ok(DemoBatch { obs, actions })
+    }
+
+    /// What the server does when the learner takes version `version`'s batch: the
+    /// version's episodes as actors submit them, in canonical order, as one insertion.
+    fn add_online(
+        &mut self,
+        version: u64,
+        episodes: Vec<FinishedEpisode>,
+    ) -> Result<(), LearnerError> {
+        let mut messages: Vec<Episode> = episodes
+            .into_iter()
+            .map(|e| Episode {
+                level_seed: e.level_seed,
+                observations: e.observations.into(),
+                actions: e.actions.into(),
+                rewards: e.rewards,
+                terminated: e.terminated,
+                truncated: e.truncated,
+                policy_version: version,
+                ..self.online.clone()
+            })
+            .collect();
+        canonical_order(&mut messages);
+        self.table.insert(messages, Origin::Online);
+        Ok(())
+    }
+}
+
+/// Loads a demo dataset into a demos table as one `SubmitDemos` call fills the server's,
+/// checking it was recorded on `env_id` (and, for MiniGrid, with this action order).
 fn load_demos(
     path: &Path,
     env_id: &str,
     action_order: Option<ActionOrder>,
-) -> anyhow::Result<DemoTable> {
+    seed: u64,
+) -> anyhow::Result<SerialDemos> {
     let mut reader = DatasetReader::open(path).map_err(|e| bad_input(format!("--demos: {e}")))?;
     let meta = reader.metadata().clone();
     if meta.env_id != env_id {
@@ -363,15 +442,39 @@ fn load_demos(
             path.display()
         )));
     }
-    let obs = reader
-        .read_all_obs()
-        .map_err(|e| anyhow::anyhow!("--demos: {e}"))?;
-    let table = DemoTable::new(meta.obs_len(), obs, reader.actions().to_vec())
+    let header = episode_header(&meta);
+    let mut demos = Vec::new();
+    for episode in reader.episodes() {
+        let episode = episode.map_err(|e| bad_input(format!("--demos {}: {e}", path.display())))?;
+        if episode.is_empty() {
+            return Err(bad_input(format!(
+                "--demos {}: episode {} has no steps",
+                path.display(),
+                episode.index
+            )));
+        }
+        demos.push(demo_message(&header, episode));
+    }
+    let mut table = DemoTable::new(DemosConfig {
+        seed,
+        ..DemosConfig::default()
+    });
+    table
+        .check(&demos, Origin::Offline)
         .map_err(|e| bad_input(format!("--demos {}: {e}", path.display())))?;
-    tracing::info!(rows = table.num_rows(), "loaded demonstrations");
-    Ok(table)
+    table.insert(demos, Origin::Offline);
+    tracing::info!(rows = table.rows(), "loaded demonstrations");
+    let online = Episode {
+        source: EpisodeSource::Online as i32,
+        ..header
+    };
+    Ok(SerialDemos {
+        table,
+        obs_len: meta.obs_len(),
+        online,
+    })
 }
 
-fn demo_source(demos: &mut Option<DemoTable>) -> Option<&mut dyn DemoSource> {
-    demos.as_mut().map(|t| t as &mut dyn DemoSource)
+fn demo_buffer(demos: &mut Option<SerialDemos>) -> Option<&mut dyn DemoBuffer> {
+    demos.as_mut().map(|t| t as &mut dyn DemoBuffer)
 }

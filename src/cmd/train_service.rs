@@ -4,26 +4,19 @@
 //! `actors.count` actors (global first slots, so the split is deterministic), and stops
 //! them all at `learner.total_frames`, at `--target-return`, or on Ctrl-C / SIGTERM.
 //!
-//! Leaves in `runs/<name>/` (or `--run-dir`): `config.toml` (resolved), `buffer-server.toml`,
-//! `metrics.jsonl` (the learner's rows plus `actors_alive`, `demos_rows`, `wall_s`),
-//! `curve.png` (return_mean100 against frames), `summary.json` and `logs/<role>.log`.
-//! Stdout carries JSON lines (`spawned` with pids, `update`, `restarted`, `stopped`);
-//! stderr one progress line per update.
+//! Leaves in `runs/<name>/` (or `--run-dir`): `config.toml` (resolved; a first comment names
+//! the transport), `buffer-server.toml`, `metrics.jsonl` (written by the learner itself: its
+//! rows plus `actors_alive`, `demos_rows`, `policy_lag_*`, `test_return`, `wall_s`),
+//! `checkpoints/latest.safetensors`, `curve.png` (return_mean100 against frames),
+//! `summary.json` and `logs/<role>.log`. Stdout carries JSON lines (`spawned` with pids,
+//! `update`, `restarted`, `stopped`); stderr one progress line per update.
 //!
-//! Determinism (sync mode; `tests/train.rs` checks the first point):
-//! - PPO only (no BC): bit-identical weights run to run and across actor splits of the same
-//!   global slots (1 x 4 envs = 2 x 2 envs): batches are ordered by (actor, slot, sequence)
-//!   and each slot's levels and actions derive from the run seed and its global slot.
-//! - BC pre-training alone: the dataset is submitted before any actor runs, so the table
-//!   the pre-training samples from does not depend on timing (not covered by a test).
-//! - Concurrent BC with >= 2 actors: not bit-identical. Online episodes enter the demos
-//!   table in arrival order (insertion ids), which decides RAPID's tie-breaks ("newer
-//!   wins"), the visit counts each score sees, and the row layout `SampleDemos` draws from
-//!   (`buffer-server/src/demos/table/read.rs`), so equal seeds can give different BC rows.
-//!   Fixing it needs the buffer server to commit the episodes of version v in a canonical
-//!   (actor_id, slot, episode index) order before the learner may sample for v+1.
-//! - A restarted actor (after a crash), or a `NextRollout` that timed out, breaks it in
-//!   every mode: the new process replays its slots from the seed, not from where it died.
+//! Determinism (sync mode): bit-identical weights after every update run to run, across
+//! actor splits of the same global slots, and against `--serial` with the same slots, BC
+//! pre-training and concurrent BC included (`tests/determinism.rs`, `tests/train.rs`; the
+//! README's "Determinism" section says why and what is not covered). A restarted actor, or
+//! a `NextRollout` that timed out, breaks it: the new process replays its slots from the
+//! seed, not from where it died.
 
 mod children;
 mod plan;
@@ -56,9 +49,13 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         std::fs::remove_dir_all(&data_dir)
             .with_context(|| format!("clearing {}", data_dir.display()))?;
     }
+    let shm = resolve::uplink_name(args.transport, &run_dir);
     let resolved_path = run_dir.join("config.toml");
-    std::fs::write(&resolved_path, toml::to_string(&resolved.config)?)
-        .with_context(|| format!("writing {}", resolved_path.display()))?;
+    std::fs::write(
+        &resolved_path,
+        resolve::resolved_toml(&resolved.config, shm.as_deref())?,
+    )
+    .with_context(|| format!("writing {}", resolved_path.display()))?;
     let title = resolved.config.name.clone();
     let launch = supervise::Launch {
         config: resolved.config,
@@ -66,6 +63,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         run_dir: run_dir.clone(),
         listen: listen.to_owned(),
         exe: std::env::current_exe().context("locating this executable")?,
+        shm,
     };
     // One thread: the children's PR_SET_PDEATHSIG follows the thread that spawned them.
     let runtime = tokio::runtime::Builder::new_current_thread()

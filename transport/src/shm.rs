@@ -9,8 +9,8 @@
 //!   is silently dropped, so each publisher takes a numbered slot, announces itself on the
 //!   `wake` event with its slot id and sends nothing until the subscriber has called
 //!   `update_connections` and answered on the `ready` event with the same id;
-//! - **event-driven waits**: publishers notify `wake` after each message; the subscriber
-//!   blocks in `Listener::timed_wait`;
+//! - **event-driven waits**: publishers notify `wake` every few chunks and before going
+//!   idle; the subscriber blocks in `Listener::timed_wait`;
 //! - **liveness**: the subscriber holds an exclusive `flock` on a lock file and each
 //!   publisher one on its slot file; the kernel drops them when a process dies, so a peer
 //!   can tell "slow" from "dead" without heartbeats;
@@ -20,10 +20,18 @@
 //! - **signals**: `SignalHandlingMode::Disabled`, the application handles Ctrl-C.
 //!
 //! iceoryx2 ports are `!Send`, so each end owns its ports on a dedicated thread and talks
-//! to async code through bounded tokio channels (the bound is part of the backpressure).
+//! to async code through bounded queues (the bound is part of the backpressure) that move
+//! messages in batches, so a busy stream costs a thread wake-up per batch, not per message.
+//!
+//! Copies (one per side; the consumer may keep a message after its sample is released):
+//! the publisher writes into the loaned chunk with streaming stores (`copy`), the subscriber
+//! copies out into recycled buffers (`pool`).
 
+mod copy;
 mod frames;
 mod liveness;
+mod outbox;
+mod pool;
 mod publisher;
 mod subscriber;
 

@@ -55,6 +55,9 @@ pub struct Snapshot {
     pub obs_shape: Vec<u32>,
     #[prost(uint32, tag = "9")]
     pub num_actions: u32,
+    /// Sync mode: online episodes acknowledged but not yet committed, in arrival order.
+    #[prost(message, repeated, tag = "10")]
+    pub staged: Vec<Episode>,
 }
 
 fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> PersistError + use<> {

@@ -2,7 +2,7 @@
 //! call is acknowledged.
 //!
 //! Record: `len u32 LE | crc32(body) u32 LE | body`, body = `kind u8 | seq u64 LE | payload`
-//! (payload: an encoded `EpisodeBatch`). A torn tail (a crash mid-append, never
+//! (payload: an encoded `EpisodeBatch`; for `Commit`, the policy version as u64 LE). A torn tail (a crash mid-append, never
 //! acknowledged) fails its length or checksum; it is cut off when the log is opened.
 
 use std::fs::{File, OpenOptions};
@@ -18,8 +18,13 @@ pub const FILE_NAME: &str = "demos.wal";
 pub enum RecordKind {
     /// SubmitDemos (offline demonstrations).
     Demos = 1,
-    /// SubmitEpisodes (online episodes).
+    /// SubmitEpisodes (online episodes), applied at once (async mode, or before any weights).
     Episodes = 2,
+    /// SubmitEpisodes in sync mode: acknowledged and durable, held until its version commits.
+    StagedEpisodes = 3,
+    /// The staged episodes of every policy version up to the payload's were applied (one
+    /// batch per version, in canonical order).
+    Commit = 4,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -139,6 +144,8 @@ fn parse(bytes: &[u8]) -> (Vec<Record>, usize) {
         let kind = match body[0] {
             1 => RecordKind::Demos,
             2 => RecordKind::Episodes,
+            3 => RecordKind::StagedEpisodes,
+            4 => RecordKind::Commit,
             _ => break,
         };
         records.push(Record {

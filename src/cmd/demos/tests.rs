@@ -13,7 +13,7 @@ use super::import::ImportArgs;
 use super::stats::StatsArgs;
 use super::verify::VerifyArgs;
 use super::{DemosCommand, run};
-use crate::cmd::BadInput;
+use crate::cmd::is_bad_input;
 
 fn temp_dir() -> PathBuf {
     let dir = std::env::temp_dir().join(format!("headstart-demos-tests-{}", std::process::id()));
@@ -34,10 +34,6 @@ fn generate_args(out: &Path) -> GenerateArgs {
         max_states: headstart_envs::bot::DEFAULT_MAX_STATES,
         out: out.to_owned(),
     }
-}
-
-fn is_bad_input(error: &anyhow::Error) -> bool {
-    error.chain().any(|cause| cause.is::<BadInput>())
 }
 
 fn verify(file: &Path) -> anyhow::Result<()> {

@@ -105,6 +105,11 @@ impl Children {
         Ok(pid)
     }
 
+    /// The pid of `role`, while it runs.
+    pub fn pid(&self, role: Role) -> Option<u32> {
+        self.running.get(&role).copied()
+    }
+
     /// The next event; an `Exited` role is forgotten.
     pub async fn next(&mut self) -> Event {
         let event = self.events.recv().await.expect("the sender lives in self");

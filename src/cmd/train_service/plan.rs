@@ -5,7 +5,7 @@
 use std::fmt::Write;
 use std::path::Path;
 
-use crate::config::{Fill, Mode, Rank, RunConfig};
+use crate::config::{DemosSection, Fill, Mode, Rank, RunConfig};
 
 /// The buffer server's `--config` file.
 pub fn server_toml(config: &RunConfig) -> String {
@@ -37,8 +37,14 @@ pub fn server_toml(config: &RunConfig) -> String {
     text
 }
 
-pub fn server_args(listen: &str, data_dir: &Path, config_file: &Path) -> Vec<String> {
-    vec![
+/// The buffer server's command line; `shm`: also bind that shared-memory uplink.
+pub fn server_args(
+    listen: &str,
+    data_dir: &Path,
+    config_file: &Path,
+    shm: Option<&str>,
+) -> Vec<String> {
+    let mut args: Vec<String> = vec![
         "buffer-server".into(),
         "--listen".into(),
         listen.into(),
@@ -46,17 +52,26 @@ pub fn server_args(listen: &str, data_dir: &Path, config_file: &Path) -> Vec<Str
         data_dir.display().to_string(),
         "--config".into(),
         config_file.display().to_string(),
-    ]
+    ];
+    if let Some(name) = shm {
+        args.extend(["--shm".into(), name.into()]);
+    }
+    args
 }
 
-pub fn submit_args(dataset: &Path, grpc: &str) -> Vec<String> {
-    vec![
+pub fn submit_args(demos: &DemosSection, grpc: &str) -> Vec<String> {
+    let mut args: Vec<String> = vec![
         "demos".into(),
         "submit".into(),
-        dataset.display().to_string(),
+        demos.dataset.display().to_string(),
         "--server".into(),
         grpc.into(),
-    ]
+    ];
+    if let Some(trajectories) = demos.trajectories {
+        args.push("--trajectories".into());
+        args.push(trajectories.to_string());
+    }
+    args
 }
 
 pub fn learner_args(config: &RunConfig, grpc: &str) -> Vec<String> {
@@ -89,6 +104,7 @@ pub fn learner_args(config: &RunConfig, grpc: &str) -> Vec<String> {
         ("--lr", learner.lr.map(|v| v.to_string())),
         ("--epochs", learner.epochs.map(|v| v.to_string())),
         ("--minibatches", learner.minibatches.map(|v| v.to_string())),
+        ("--gamma", learner.gamma.map(|v| v.to_string())),
     ] {
         if let Some(value) = value {
             args.push(flag.into());
@@ -108,12 +124,20 @@ fn env_args(config: &RunConfig, args: &mut Vec<String>) {
             args.push(value.clone());
         }
     }
+    if let Some(max_steps) = env.max_steps {
+        args.push("--max-steps".into());
+        args.push(max_steps.to_string());
+    }
+    if let Some(mode) = &env.distribution_mode {
+        args.push("--distribution-mode".into());
+        args.push(mode.clone());
+    }
     args.push("--seed".into());
     args.push(config.actors.seed.to_string());
 }
 
-/// Rollout actor `index` of `actors.count`.
-pub fn actor_args(config: &RunConfig, grpc: &str, index: usize) -> Vec<String> {
+/// Rollout actor `index` of `actors.count`; `shm`: it sends over the server's shm uplink.
+pub fn actor_args(config: &RunConfig, grpc: &str, index: usize, shm: Option<&str>) -> Vec<String> {
     let actors = &config.actors;
     let levels = config.env.train_levels;
     let steps = config.learner.steps_per_update / (actors.count * actors.envs);
@@ -136,6 +160,9 @@ pub fn actor_args(config: &RunConfig, grpc: &str, index: usize) -> Vec<String> {
         "--train-levels".into(),
         format!("{}..{}", levels.start, levels.start + levels.count),
     ]);
+    if let Some(name) = shm {
+        args.extend(["--shm".into(), name.into()]);
+    }
     args
 }
 
@@ -172,7 +199,9 @@ mod tests {
     #[test]
     fn actors_split_the_slots_and_the_server_config_parses() {
         let config = super::super::resolve::resolve(&[], None).unwrap().config;
-        let a1 = actor_args(&config, "grpc://x:1", 1);
+        let a1 = actor_args(&config, "grpc://x:1", 1, Some("hs-1"));
+        assert!(a1.ends_with(&["--shm".to_string(), "hs-1".to_string()]));
+        assert!(!actor_args(&config, "grpc://x:1", 1, None).contains(&"--shm".to_string()));
         let slot = a1.iter().position(|a| a == "--first-slot").unwrap();
         assert_eq!(a1[slot + 1], "8");
         let steps = a1.iter().position(|a| a == "--steps").unwrap();
@@ -181,5 +210,42 @@ mod tests {
         let parsed: headstart_buffer_server::config::ServerConfig =
             toml::from_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
         parsed.check().unwrap();
+    }
+
+    /// Every paper config in configs/ is runnable as a service (bar its dataset, which is
+    /// not bundled) and every role's command line it plans is one that role accepts.
+    #[test]
+    fn every_paper_config_plans_command_lines_its_roles_accept() {
+        use clap::Parser;
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/configs");
+        let mut checked = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_none_or(|e| e != "toml") {
+                continue;
+            }
+            let config = RunConfig::load(&path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+            if let Err(error) = super::super::resolve::check_runnable(&config) {
+                let message = format!("{error:#}");
+                assert!(message.contains("no such file"), "{path:?}: {message}");
+            }
+            let grpc = "grpc://127.0.0.1:1";
+            let mut lines = vec![
+                learner_args(&config, grpc),
+                actor_args(&config, grpc, 0, Some("hs-1")),
+            ];
+            lines.extend(evaluator_args(&config, grpc));
+            if let Some(demos) = &config.demos {
+                lines.push(submit_args(demos, grpc));
+            }
+            for line in lines {
+                let argv = std::iter::once("headstart".to_owned()).chain(line.clone());
+                if let Err(error) = crate::Cli::try_parse_from(argv) {
+                    panic!("{path:?}: {line:?}: {error}");
+                }
+            }
+            checked += 1;
+        }
+        assert_eq!(checked, 60);
     }
 }

@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::cmd::bad_input;
+use crate::cmd::train::TransportArg;
 use crate::config::RunConfig;
 
 /// The default job (`headstart train` without a config).
@@ -92,37 +93,51 @@ fn parse_value(raw: &str) -> toml::Value {
         .unwrap_or_else(|| toml::Value::String(raw.to_owned()))
 }
 
-/// Settings the distributed roles have no flag for are refused rather than ignored.
-fn check_runnable(config: &RunConfig) -> anyhow::Result<()> {
-    if config.env.max_steps.is_some() {
-        return Err(bad_input(
-            "env.max_steps: the distributed run has no episode-limit override yet",
-        ));
-    }
-    if config.env.distribution_mode.is_some() {
-        return Err(bad_input(
-            "env.distribution_mode: the distributed run has no Procgen mode override yet",
-        ));
-    }
-    if config.learner.gamma.is_some() {
-        return Err(bad_input(
-            "learner.gamma: the learner role has no gamma override",
-        ));
-    }
-    if let Some(demos) = &config.demos {
-        if demos.trajectories.is_some() {
-            return Err(bad_input(
-                "demos.trajectories: subsets are not streamed by the service yet",
-            ));
-        }
-        if !demos.dataset.is_file() {
-            return Err(bad_input(format!(
-                "demos.dataset {}: no such file (paths are relative to the working directory)",
-                demos.dataset.display()
-            )));
-        }
+/// What the run needs before any process starts: the demos dataset must exist.
+pub(super) fn check_runnable(config: &RunConfig) -> anyhow::Result<()> {
+    if let Some(demos) = &config.demos
+        && !demos.dataset.is_file()
+    {
+        return Err(bad_input(format!(
+            "demos.dataset {}: no such file (paths are relative to the working directory)",
+            demos.dataset.display()
+        )));
     }
     Ok(())
+}
+
+/// The shm uplink's name for a run in `run_dir` (None: `--transport grpc`): this process's
+/// id and a hash of the run dir, so two runs on one host never share a name, and a
+/// restarted buffer server of the same run binds the same one.
+pub fn uplink_name(transport: TransportArg, run_dir: &Path) -> Option<String> {
+    use std::hash::{Hash, Hasher};
+    match transport {
+        TransportArg::Grpc => None,
+        TransportArg::Shm => {
+            let dir = std::fs::canonicalize(run_dir).unwrap_or_else(|_| run_dir.to_owned());
+            // SipHash with fixed keys: the same dir gives the same hash in every process.
+            let mut hasher = std::hash::DefaultHasher::new();
+            dir.hash(&mut hasher);
+            Some(format!(
+                "headstart-{}-{:08x}",
+                std::process::id(),
+                hasher.finish() as u32
+            ))
+        }
+    }
+}
+
+/// The run dir's `config.toml`: the resolved config, headed by the transport as a comment
+/// (it is a command-line choice, not a config key, so the file still loads as a config).
+pub fn resolved_toml(config: &RunConfig, shm: Option<&str>) -> anyhow::Result<String> {
+    let transport = match shm {
+        Some(name) => format!("shm (shm://{name})"),
+        None => "grpc".to_owned(),
+    };
+    Ok(format!(
+        "# transport = {transport}: how the actors sent episodes and rollout chunks (--transport)\n{}",
+        toml::to_string(config)?
+    ))
 }
 
 /// `--run-dir`, or `runs/<name>`.
@@ -166,7 +181,7 @@ mod tests {
             &["actors.countt=2"][..],
             &["actors.count=3"],
             &["a.toml", "b.toml"],
-            &["learner.gamma=0.9"],
+            &["learner.gammma=0.9"],
             &["env=3", "env.task=x"],
             &["=3"],
         ] {

@@ -1,15 +1,20 @@
 //! The run itself: buffer server up (its `ready` line gives the address), demos submitted,
-//! learner and actors started; then one metrics row per learner update (its row plus the
-//! server's `actors_alive` and `demos_rows`), a dead actor restarted with the same id and
-//! slots, and everything stopped at `total_frames` (the learner exits), at the target
-//! return, or on SIGINT/SIGTERM.
+//! learner and actors started; then one progress line per learner update (the learner
+//! writes `metrics.jsonl` itself, with `--run-dir`, so its rows and its checkpoint stay
+//! consistent over its restarts), and everything stopped at `total_frames` (the learner
+//! exits), at the target return, or on SIGINT/SIGTERM.
+//!
+//! Faults: a dead actor is restarted with the same id and slots; a dead learner is restarted
+//! and resumes from its checkpoint in the run dir; a dead buffer server is restarted on the
+//! same data dir (it restores the demos table) and port, and the learner and the actors,
+//! which reconnect by themselves, carry on (the learner publishes its weights again).
 
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use headstart_buffer_server::client;
 use serde_json::{Value, json};
 use tokio_util::sync::CancellationToken;
 
@@ -18,7 +23,7 @@ use super::plan;
 use crate::cmd::bad_input;
 use crate::config::RunConfig;
 
-/// A dead actor is restarted at most this many times.
+/// A dead actor, learner or buffer server is restarted at most this many times.
 const MAX_RESTARTS: u32 = 5;
 /// How long a role gets between SIGTERM and SIGKILL.
 const GRACE: Duration = Duration::from_secs(10);
@@ -29,6 +34,8 @@ pub struct Launch {
     pub run_dir: PathBuf,
     pub listen: String,
     pub exe: PathBuf,
+    /// The buffer server's shm uplink, which every actor sends over (None: gRPC).
+    pub shm: Option<String>,
 }
 
 /// What the run reached.
@@ -100,20 +107,26 @@ fn describe(status: &std::io::Result<std::process::ExitStatus>) -> String {
     }
 }
 
+/// Starts the buffer server on `listen` (its data dir is always the run's `buffer-data`).
+fn spawn_server(launch: &Launch, children: &mut Children, listen: &str) -> anyhow::Result<u32> {
+    let server_config = launch.run_dir.join("buffer-server.toml");
+    std::fs::write(&server_config, plan::server_toml(&launch.config))
+        .with_context(|| format!("writing {}", server_config.display()))?;
+    let args = plan::server_args(
+        listen,
+        &launch.run_dir.join("buffer-data"),
+        &server_config,
+        launch.shm.as_deref(),
+    );
+    children.spawn(Role::Server, &args)
+}
+
 async fn start_server(
     launch: &Launch,
     children: &mut Children,
     shutdown: &CancellationToken,
 ) -> anyhow::Result<Option<String>> {
-    let server_config = launch.run_dir.join("buffer-server.toml");
-    std::fs::write(&server_config, plan::server_toml(&launch.config))
-        .with_context(|| format!("writing {}", server_config.display()))?;
-    let args = plan::server_args(
-        &launch.listen,
-        &launch.run_dir.join("buffer-data"),
-        &server_config,
-    );
-    let pid = children.spawn(Role::Server, &args)?;
+    let pid = spawn_server(launch, children, &launch.listen)?;
     let Some(ready) = wait_event(children, Role::Server, "ready", shutdown).await? else {
         return Ok(None);
     };
@@ -121,7 +134,10 @@ async fn start_server(
         .as_str()
         .context("the buffer server's ready line has no address")?
         .to_owned();
-    print(&json!({"event": "spawned", "role": "buffer-server", "pid": pid, "grpc": grpc}));
+    print(&json!({
+        "event": "spawned", "role": "buffer-server", "pid": pid, "grpc": grpc,
+        "shm": launch.shm.as_ref().map(|name| format!("shm://{name}")),
+    }));
     Ok(Some(grpc))
 }
 
@@ -135,7 +151,7 @@ async fn submit_demos(
     let Some(demos) = &launch.config.demos else {
         return Ok(true);
     };
-    children.spawn(Role::Submit, &plan::submit_args(&demos.dataset, grpc))?;
+    children.spawn(Role::Submit, &plan::submit_args(demos, grpc))?;
     loop {
         let event = tokio::select! {
             event = children.next() => event,
@@ -155,6 +171,64 @@ async fn submit_demos(
     }
 }
 
+/// The learner, writing `metrics.jsonl` and its checkpoint into the run dir; `fresh` for
+/// the run's first learner (a run dir used before may hold an older run's checkpoint), not
+/// for a restarted one, which resumes.
+fn spawn_learner(
+    launch: &Launch,
+    children: &mut Children,
+    grpc: &str,
+    fresh: bool,
+) -> anyhow::Result<u32> {
+    let mut args = plan::learner_args(&launch.config, grpc);
+    args.push("--run-dir".into());
+    args.push(launch.run_dir.display().to_string());
+    if fresh {
+        args.push("--fresh".into());
+    }
+    children.spawn(Role::Learner, &args)
+}
+
+/// `host:port` of a `grpc://host:port` address: where a restarted server must listen again
+/// (the roles know only that address).
+fn listen_address(grpc: &str) -> anyhow::Result<String> {
+    grpc.strip_prefix("grpc://")
+        .map(str::to_owned)
+        .with_context(|| format!("the buffer server's address {grpc:?} is not grpc://host:port"))
+}
+
+/// Counts a restart of `role`; an error once it died [`MAX_RESTARTS`] times or refused its
+/// arguments (exit code 2: starting it again cannot help).
+fn count_restart(
+    restarts: &mut BTreeMap<Role, u32>,
+    children: &Children,
+    role: Role,
+    status: &std::io::Result<std::process::ExitStatus>,
+) -> anyhow::Result<()> {
+    if status.as_ref().is_ok_and(|s| s.code() == Some(2)) {
+        return Err(bad_input(format!(
+            "{} refused its arguments; see {}",
+            role.name(),
+            children.log_path(role).display()
+        )));
+    }
+    let count = restarts.entry(role).or_default();
+    if *count >= MAX_RESTARTS {
+        anyhow::bail!(
+            "{} died {MAX_RESTARTS} times; giving up; see {}",
+            role.name(),
+            children.log_path(role).display()
+        );
+    }
+    *count += 1;
+    eprintln!(
+        "[train] {} exited ({}); restarting",
+        role.name(),
+        describe(status)
+    );
+    Ok(())
+}
+
 fn spawn_actor(
     launch: &Launch,
     children: &mut Children,
@@ -163,7 +237,7 @@ fn spawn_actor(
 ) -> anyhow::Result<()> {
     let pid = children.spawn(
         Role::Actor(index),
-        &plan::actor_args(&launch.config, grpc, index),
+        &plan::actor_args(&launch.config, grpc, index, launch.shm.as_deref()),
     )?;
     print(&json!({"event": "spawned", "role": "actor", "actor_id": index, "pid": pid}));
     Ok(())
@@ -179,15 +253,12 @@ async fn drive(
     let Some(grpc) = start_server(launch, children, shutdown).await? else {
         return Ok(());
     };
-    let mut client = client::connect(&grpc, None)
-        .await
-        .with_context(|| format!("connecting to {grpc}"))?;
     if !submit_demos(launch, children, &grpc, shutdown).await? {
         return Ok(());
     }
     let config = &launch.config;
     let started = Instant::now();
-    let pid = children.spawn(Role::Learner, &plan::learner_args(config, &grpc))?;
+    let pid = spawn_learner(launch, children, &grpc, true)?;
     print(&json!({"event": "spawned", "role": "learner", "pid": pid}));
     for index in 0..config.actors.count {
         spawn_actor(launch, children, &grpc, index)?;
@@ -196,11 +267,8 @@ async fn drive(
         let pid = children.spawn(Role::Evaluator, &args)?;
         print(&json!({"event": "spawned", "role": "evaluator", "pid": pid}));
     }
-    let metrics_path = launch.run_dir.join("metrics.jsonl");
-    let mut metrics = std::fs::File::create(&metrics_path)
-        .with_context(|| format!("creating {}", metrics_path.display()))?;
     let mut evaluations: Option<std::fs::File> = None;
-    let mut restarts = vec![0u32; config.actors.count];
+    let mut restarts = BTreeMap::new();
     loop {
         let event = tokio::select! {
             event = children.next() => event,
@@ -220,19 +288,15 @@ async fn drive(
                     ),
                     Some("update") => {
                         row.remove("event");
-                        let stats = crate::cmd::status::fetch(&mut client).await?;
                         let wall_s = started.elapsed().as_secs_f64();
-                        row.insert("actors_alive".into(), stats.actors_alive.into());
-                        row.insert("demos_rows".into(), stats.demo_rows.into());
-                        row.insert("server_frames".into(), stats.frames.into());
-                        row.insert("wall_s".into(), wall_s.into());
-                        let row = Value::Object(row);
-                        writeln!(metrics, "{row}").context("writing metrics.jsonl")?;
-                        metrics.flush()?;
-                        if record(outcome, &row, wall_s, launch.target_return, &stats) {
+                        if record(outcome, &Value::Object(row), wall_s, launch.target_return) {
                             outcome.reason = "target_return";
                             return Ok(());
                         }
+                    }
+                    Some("resumed" | "republished") => {
+                        row.insert("role".into(), "learner".into());
+                        print(&Value::Object(row));
                     }
                     _ => {}
                 }
@@ -248,35 +312,41 @@ async fn drive(
                     writeln!(file, "{line}")?;
                 }
             }
+            Event::Line(Role::Server, line) => {
+                // A restarted server's `ready` line: the same address, or the roles are lost.
+                if let Ok(ready) = serde_json::from_str::<Value>(&line)
+                    && ready["event"] == "ready"
+                {
+                    if ready["grpc"] != grpc.as_str() {
+                        anyhow::bail!(
+                            "the restarted buffer server listens on {}, the roles know {grpc}",
+                            ready["grpc"]
+                        );
+                    }
+                    print(
+                        &json!({"event": "spawned", "role": "buffer-server", "pid": children.pid(Role::Server), "grpc": grpc}),
+                    );
+                }
+            }
             Event::Line(..) => {}
             Event::Exited(Role::Learner, status) => {
-                return match status {
-                    Ok(s) if s.success() => {
-                        outcome.reason = "total_frames";
-                        Ok(())
-                    }
-                    other => Err(anyhow::anyhow!(
-                        "the learner failed ({}); see {}",
-                        describe(&other),
-                        children.log_path(Role::Learner).display()
-                    )),
-                };
+                if status.as_ref().is_ok_and(|s| s.success()) {
+                    outcome.reason = "total_frames";
+                    return Ok(());
+                }
+                count_restart(&mut restarts, children, Role::Learner, &status)?;
+                print(&json!({"event": "restarted", "role": "learner"}));
+                let pid = spawn_learner(launch, children, &grpc, false)?;
+                print(&json!({"event": "spawned", "role": "learner", "pid": pid}));
+            }
+            Event::Exited(Role::Server, status) => {
+                count_restart(&mut restarts, children, Role::Server, &status)?;
+                print(&json!({"event": "restarted", "role": "buffer-server"}));
+                // Its `spawned` line follows its `ready` line, above.
+                spawn_server(launch, children, &listen_address(&grpc)?)?;
             }
             Event::Exited(Role::Actor(index), status) => {
-                if status.as_ref().is_ok_and(|s| s.code() == Some(2)) {
-                    return Err(bad_input(format!(
-                        "actor {index} refused its arguments; see {}",
-                        children.log_path(Role::Actor(index)).display()
-                    )));
-                }
-                if restarts[index] >= MAX_RESTARTS {
-                    anyhow::bail!("actor {index} died {MAX_RESTARTS} times; giving up");
-                }
-                restarts[index] += 1;
-                eprintln!(
-                    "[train] actor {index} exited ({}); restarting",
-                    describe(&status)
-                );
+                count_restart(&mut restarts, children, Role::Actor(index), &status)?;
                 print(&json!({"event": "restarted", "role": "actor", "actor_id": index}));
                 spawn_actor(launch, children, &grpc, index)?;
             }
@@ -293,13 +363,7 @@ async fn drive(
 }
 
 /// Updates the outcome, prints the row and a progress line; true once the target is met.
-fn record(
-    outcome: &mut Outcome,
-    row: &Value,
-    wall_s: f64,
-    target: Option<f64>,
-    stats: &headstart_proto::v1::StatsReply,
-) -> bool {
+fn record(outcome: &mut Outcome, row: &Value, wall_s: f64, target: Option<f64>) -> bool {
     let frames = row["frames"].as_u64().unwrap_or(0);
     let ret = row["return_mean100"].as_f64();
     outcome.updates = row["update"].as_u64().unwrap_or(outcome.updates);
@@ -313,8 +377,8 @@ fn record(
         "[train] update {} | frames {frames} | return_mean100 {:.3} | actors {} | demos {} rows | {:.0} fps | {wall_s:.0} s",
         outcome.updates,
         ret.unwrap_or(f64::NAN),
-        stats.actors_alive,
-        stats.demo_rows,
+        row["actors_alive"],
+        row["demos_rows"],
         frames as f64 / wall_s.max(1e-9),
     );
     let reached = matches!((target, ret), (Some(t), Some(r)) if r >= t);

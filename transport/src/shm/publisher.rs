@@ -11,11 +11,12 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use tokio::sync::{mpsc, oneshot};
+use tokio::sync::oneshot;
 
 use super::MAX_PUBLISHERS;
 use super::frames::{self, FIN_ACK_BASE, FrameHeader, FramePublisher, HELLO_BASE, WAKE_DATA};
 use super::liveness;
+use super::outbox::{self, Inbox, Outbox};
 use crate::error::{MAX_MESSAGE_BYTES, MAX_PUBLISHER_NAME, validate_publisher_name};
 use crate::{TransportError, probe};
 
@@ -35,7 +36,7 @@ enum Command {
 
 /// Streams messages into one shm subscriber.
 pub struct ShmPublisher {
-    commands: mpsc::Sender<Command>,
+    commands: Outbox<Command>,
     failure: std::sync::Arc<std::sync::Mutex<Option<String>>>,
     address: String,
 }
@@ -52,7 +53,7 @@ impl ShmPublisher {
             });
         }
         let (slot, slot_lock) = take_slot(channel)?;
-        let (commands, command_rx) = mpsc::channel(COMMAND_QUEUE);
+        let (commands, command_rx) = outbox::outbox(COMMAND_QUEUE);
         let (ready_tx, ready_rx) = oneshot::channel();
         let failure = std::sync::Arc::new(std::sync::Mutex::new(None));
         let worker = Worker {
@@ -156,11 +157,7 @@ struct Ports {
 }
 
 impl Worker {
-    fn run(
-        self,
-        mut commands: mpsc::Receiver<Command>,
-        ready: oneshot::Sender<Result<(), TransportError>>,
-    ) {
+    fn run(self, commands: Inbox<Command>, ready: oneshot::Sender<Result<(), TransportError>>) {
         // The node must outlive its ports: keep it on this stack frame.
         let node = match frames::node("publisher") {
             Ok(node) => node,
@@ -178,34 +175,32 @@ impl Worker {
         };
         let _ = ready.send(Ok(()));
         let mut sent = 0u64;
+        let mut batch = std::collections::VecDeque::new();
         loop {
-            // Wake the subscriber before going idle, so nothing sent sits unnoticed.
-            let command = match commands.try_recv() {
-                Ok(command) => command,
-                Err(mpsc::error::TryRecvError::Empty) => {
-                    if let Err(error) = self.flush_wake(&mut ports) {
-                        *self.failure.lock().unwrap() = Some(error.to_string());
-                        return;
-                    }
-                    match commands.blocking_recv() {
-                        Some(command) => command,
-                        None => return,
-                    }
-                }
-                Err(mpsc::error::TryRecvError::Disconnected) => return,
-            };
-            let outcome = match command {
-                Command::Send(payload) => self
-                    .send_message(&mut ports, sent, &payload)
-                    .map(|()| sent += 1),
-                Command::Finish(reply) => {
-                    let _ = reply.send(self.finish(&mut ports, sent));
+            if !commands.try_take_all(&mut batch) {
+                // Wake the subscriber before going idle, so nothing sent sits unnoticed.
+                if let Err(error) = self.flush_wake(&mut ports) {
+                    *self.failure.lock().unwrap() = Some(error.to_string());
                     return;
                 }
-            };
-            if let Err(error) = outcome {
-                *self.failure.lock().unwrap() = Some(error.to_string());
-                return;
+                if !commands.take_all(&mut batch) {
+                    return;
+                }
+            }
+            while let Some(command) = batch.pop_front() {
+                let outcome = match command {
+                    Command::Send(payload) => self
+                        .send_message(&mut ports, sent, &payload)
+                        .map(|()| sent += 1),
+                    Command::Finish(reply) => {
+                        let _ = reply.send(self.finish(&mut ports, sent));
+                        return;
+                    }
+                };
+                if let Err(error) = outcome {
+                    *self.failure.lock().unwrap() = Some(error.to_string());
+                    return;
+                }
             }
         }
     }
@@ -342,7 +337,9 @@ impl Worker {
             .loan_slice_uninit(piece.len())
             .map_err(|e| TransportError::shm("loaning a sample", e))?;
         *sample.user_header_mut() = header;
-        let sample = sample.write_from_slice(piece);
+        super::copy::to_shared(sample.payload_mut(), piece);
+        // SAFETY: `to_shared` wrote every byte of the payload.
+        let sample = unsafe { sample.assume_init() };
         sample
             .send()
             .map_err(|e| self.gone(format!("send failed: {e:?}")))?;

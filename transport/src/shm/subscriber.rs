@@ -11,6 +11,7 @@ use iceoryx2::prelude::*;
 use tokio::sync::mpsc;
 
 use super::frames::{self, FIN_ACK_BASE, HELLO_BASE};
+use super::pool::BufferPool;
 use super::{MAX_PUBLISHERS, liveness};
 use crate::{Envelope, TransportError};
 
@@ -20,6 +21,10 @@ use crate::{Envelope, TransportError};
 const QUEUE: usize = 8;
 const BATCH_MESSAGES: usize = 64;
 const BATCH_BYTES: usize = 4 << 20;
+/// An idle consumer is handed a batch before the pass ends once it holds this much, so
+/// it is not idle while a long pass drains many publishers. Below it, messages wait for
+/// the end of the pass (a few chunks' copies at most).
+const EARLY_BATCH_BYTES: usize = 256 << 10;
 /// How long the thread sleeps in `timed_wait` when nothing happens (it checks for shutdown
 /// at least this often).
 const IDLE_WAIT: Duration = Duration::from_millis(100);
@@ -176,6 +181,7 @@ impl Worker {
         let _ = started.send(Ok(cleanups));
 
         let mut assemblies: Vec<Option<Assembly>> = (0..MAX_PUBLISHERS).map(|_| None).collect();
+        let pool = BufferPool::default();
         let mut hellos = Vec::new();
         let mut fin_acks = Vec::new();
         while !self.shutdown.load(Ordering::Acquire) {
@@ -226,7 +232,7 @@ impl Worker {
                     assemblies[slot] = None;
                     continue;
                 }
-                let complete = assemble(&mut assemblies[slot], &header, sample.payload());
+                let complete = assemble(&mut assemblies[slot], &header, sample.payload(), &pool);
                 drop(sample);
                 if let Some(payload) = complete {
                     let name_len = (header.name_len as usize).min(header.name.len());
@@ -238,11 +244,15 @@ impl Worker {
                     };
                     batch_bytes += envelope.payload.len();
                     batch.push(envelope);
-                    // An empty queue means the consumer is waiting: hand over at once. A
-                    // busy consumer gets what piles up meanwhile in one batch.
+                    // Whatever this pass drains goes over in one batch (one wake-up of the
+                    // consumer, not one per message); an idle consumer (empty queue) gets
+                    // the batch early once it is worth a wake-up, so it works meanwhile.
                     let consumer_idle = self.batches.capacity() == QUEUE;
                     let full = batch.len() >= BATCH_MESSAGES || batch_bytes >= BATCH_BYTES;
-                    if (consumer_idle || full) && !self.hand_over(&mut batch, &mut batch_bytes) {
+                    let worth_waking = batch_bytes >= EARLY_BATCH_BYTES;
+                    if (full || (consumer_idle && worth_waking))
+                        && !self.hand_over(&mut batch, &mut batch_bytes)
+                    {
                         return;
                     }
                 }
@@ -273,10 +283,11 @@ fn assemble(
     slot: &mut Option<Assembly>,
     header: &frames::FrameHeader,
     piece: &[u8],
+    pool: &BufferPool,
 ) -> Option<Bytes> {
     if header.chunk_count == 1 {
         *slot = None;
-        return Some(Bytes::copy_from_slice(piece));
+        return Some(pool.copy(piece));
     }
     let continues = matches!(slot, Some(a) if a.session == header.session && a.sequence == header.sequence && a.next_chunk == header.chunk_index);
     if !continues {

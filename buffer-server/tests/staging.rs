@@ -1,0 +1,88 @@
+//! Sync-mode staging in the durable store: online episodes staged by several actors in any
+//! arrival order commit to the same table (canonical order, one batch per version); staged
+//! episodes and commits survive a restart (log replay) and a snapshot.
+
+mod common;
+
+use common::episode;
+use headstart_buffer_server::config::{DemosConfig, ValidationConfig};
+use headstart_buffer_server::store::DemoStore;
+use headstart_buffer_server::validate::Validator;
+use headstart_proto::v1::{Episode, EpisodeSource};
+
+fn online(level: u64, obs: &[u8], ret: f32, version: u64, actor: u32) -> Episode {
+    Episode {
+        policy_version: version,
+        actor_id: actor,
+        source: EpisodeSource::Online as i32,
+        ..episode(level, obs, ret)
+    }
+}
+
+fn open(dir: &std::path::Path) -> DemoStore {
+    let validator = Validator::new(ValidationConfig::default());
+    DemoStore::open(dir, DemosConfig::default(), validator)
+        .unwrap()
+        .0
+}
+
+/// What BC sees: the stored episodes' levels in storage order and a seeded sample.
+fn content(store: &DemoStore) -> (Vec<u64>, (Vec<u8>, Vec<u8>)) {
+    store.with_table(|t| {
+        let levels = t.episodes().map(|(_, s)| s.episode.level_seed).collect();
+        (levels, t.sample(64, 11).unwrap())
+    })
+}
+
+#[test]
+fn staged_episodes_commit_in_canonical_order_and_survive_restarts() {
+    let actor0 = vec![
+        online(3, &[1, 2, 3], 0.0, 0, 0),
+        online(1, &[4, 5], 1.0, 0, 0),
+    ];
+    let actor1 = vec![online(2, &[6], 0.5, 0, 1), online(0, &[7, 8], 0.0, 0, 1)];
+    let first = tempfile::tempdir().unwrap();
+    let store = open(first.path());
+    store.stage(actor0.clone()).unwrap();
+    store.stage(actor1.clone()).unwrap();
+    assert_eq!(
+        store.stats().episodes,
+        0,
+        "staged episodes wait for their commit"
+    );
+    assert_eq!(store.staged_episodes(), 4);
+    store.commit_through(0).unwrap();
+    assert_eq!(store.staged_episodes(), 0);
+    let committed = content(&store);
+    assert_eq!(committed.0, [0, 1, 2, 3]);
+
+    // The other arrival order gives the same table.
+    let second = tempfile::tempdir().unwrap();
+    let other = open(second.path());
+    other.stage(actor1).unwrap();
+    other.stage(actor0).unwrap();
+    other.commit_through(0).unwrap();
+    assert_eq!(content(&other), committed);
+
+    // A restart replays the staged records and the commit from the log.
+    drop(store);
+    let store = open(first.path());
+    assert_eq!(content(&store), committed);
+
+    // Acknowledged but uncommitted episodes survive a snapshot and a restart; a commit of
+    // an older version leaves them staged.
+    store.stage(vec![online(9, &[9, 9], 1.0, 1, 1)]).unwrap();
+    store.commit_through(0).unwrap();
+    assert_eq!(store.staged_episodes(), 1);
+    store.snapshot().unwrap();
+    drop(store);
+    let store = open(first.path());
+    assert_eq!(store.staged_episodes(), 1);
+    assert_eq!(content(&store), committed);
+    store.commit_through(1).unwrap();
+    assert_eq!(store.stats().episodes, 5);
+    drop(store);
+    let store = open(first.path());
+    assert_eq!(store.stats().episodes, 5);
+    assert_eq!(store.staged_episodes(), 0);
+}

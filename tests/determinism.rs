@@ -1,0 +1,176 @@
+//! Sync-mode determinism with BC (README, "Determinism"): `headstart train` as a service
+//! with 2 actors x 2 envs, with 1 actor x 4 envs, and `headstart train --serial` with 4
+//! envs give the same weights after every update, for O1Dlhb with the bundled bot demos,
+//! BC pre-training and concurrent BC on the RAPID demos table that online episodes are
+//! ranked into; another seed gives other weights. Real processes (this executable): the
+//! service spawns a buffer server, `demos submit`, a learner and the actors.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+
+const EXE: &str = env!("CARGO_BIN_EXE_headstart");
+const STEPS_PER_UPDATE: u64 = 1024;
+const UPDATES: u64 = 4;
+const PRETRAIN_STEPS: u64 = 50;
+
+fn scratch(test: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("determinism-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn dataset() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("data/O1Dlhb_bot.safetensors")
+}
+
+/// O1Dlhb from the bot demos: 50 pre-training steps, concurrent BC 5 x 256, 4 updates of
+/// 1,024 frames (online episodes time out at 288 steps, so from update 2 on each update
+/// ranks new episodes into the table before its BC); the learner and the actors share the
+/// run seed, as `--serial` does.
+fn write_config(dir: &Path) -> PathBuf {
+    let path = dir.join("run.toml");
+    std::fs::write(
+        &path,
+        format!(
+            r#"name = "determinism"
+reproduces = "test"
+[env]
+task = "O1Dlhb"
+train_levels = {{ start = 0, count = 10000 }}
+[demos]
+dataset = "{}"
+[learner]
+pretrain_steps = {PRETRAIN_STEPS}
+concurrent = true
+bc_batches = 5
+bc_batch_size = 256
+steps_per_update = {STEPS_PER_UPDATE}
+total_frames = {}
+ppo = "minigrid"
+[actors]
+count = 2
+envs = 2
+"#,
+            dataset().display(),
+            STEPS_PER_UPDATE * UPDATES
+        ),
+    )
+    .unwrap();
+    path
+}
+
+/// The `weights_sha256` of every update row in `run_dir/metrics.jsonl`.
+fn weights_sequence(run_dir: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(run_dir.join("metrics.jsonl")).unwrap();
+    text.lines()
+        .map(|line| {
+            let row: Value = serde_json::from_str(line).unwrap();
+            row["weights_sha256"]
+                .as_str()
+                .unwrap_or_else(|| panic!("no weights_sha256 in {row}"))
+                .to_owned()
+        })
+        .collect()
+}
+
+fn run(args: &[String]) {
+    let out = Command::new(EXE).arg("train").args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "train {args:?}: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn service(config: &Path, run_dir: &Path, seed: u64, actors: u64, envs: u64) -> Vec<String> {
+    let args: Vec<String> = vec![
+        config.display().to_string(),
+        "--run-dir".into(),
+        run_dir.display().to_string(),
+        format!("learner.seed={seed}"),
+        format!("actors.seed={seed}"),
+        format!("actors.count={actors}"),
+        format!("actors.envs={envs}"),
+    ];
+    run(&args);
+    weights_sequence(run_dir)
+}
+
+fn serial(run_dir: &Path, seed: u64, extra: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = [
+        "--serial",
+        "--task",
+        "O1Dlhb",
+        "--envs",
+        "4",
+        "--pretrain-steps",
+        &PRETRAIN_STEPS.to_string(),
+        "--bc-batches",
+        "5",
+        "--bc-batch-size",
+        "256",
+        "--steps-per-update",
+        &STEPS_PER_UPDATE.to_string(),
+        "--num-train-levels",
+        "10000",
+        "--seed",
+        &seed.to_string(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    args.extend([
+        "--demos".into(),
+        dataset().display().to_string(),
+        "--run-dir".into(),
+        run_dir.display().to_string(),
+    ]);
+    args.extend(extra.iter().map(|s| s.to_string()));
+    if !extra.contains(&"--max-steps") {
+        args.extend([
+            "--max-steps".into(),
+            (STEPS_PER_UPDATE * UPDATES).to_string(),
+        ]);
+    }
+    run(&args);
+    weights_sequence(run_dir)
+}
+
+#[test]
+fn service_with_any_actor_split_matches_serial_with_bc_on_the_rapid_table() {
+    let dir = scratch("splits");
+    let config = write_config(&dir);
+    let two_actors = service(&config, &dir.join("two"), 5, 2, 2);
+    assert_eq!(two_actors.len() as u64, UPDATES);
+    let one_actor = service(&config, &dir.join("one"), 5, 1, 4);
+    assert_eq!(two_actors, one_actor, "2 x 2 envs vs 1 x 4 envs");
+    let serial_run = serial(&dir.join("serial"), 5, &[]);
+    assert_eq!(two_actors, serial_run, "service vs --serial");
+    let reseeded = serial(&dir.join("reseeded"), 6, &[]);
+    assert_eq!(reseeded.len() as u64, UPDATES);
+    for (a, b) in two_actors.iter().zip(&reseeded) {
+        assert_ne!(a, b, "seed 5 and seed 6 gave the same weights");
+    }
+}
+
+/// `--resume` rebuilds the demos table (dataset, then every replayed update's episodes)
+/// and continues bit-identically to a run that never stopped.
+#[test]
+fn serial_resume_with_bc_continues_bit_identically() {
+    let dir = scratch("resume");
+    let straight = serial(&dir.join("straight"), 3, &[]);
+    let split = dir.join("split");
+    let first = serial(
+        &split,
+        3,
+        &["--max-steps", &(2 * STEPS_PER_UPDATE).to_string()],
+    );
+    assert_eq!(first[..], straight[..2]);
+    let resumed = serial(&split, 3, &["--resume"]);
+    assert_eq!(resumed, straight);
+}
