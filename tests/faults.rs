@@ -104,6 +104,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_run_goes_on() {
         run_dir.to_str().unwrap(),
     ]);
     let learner = spawned_pid(&mut train, "learner");
+    let evaluator = spawned_pid(&mut train, "evaluator");
     let mut before = Value::Null;
     for _ in 0..3 {
         before = train.until("update");
@@ -146,6 +147,29 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_run_goes_on() {
         let update = train.until("update");
         assert!(row(&update)["frames"].as_u64() > row(&last)["frames"].as_u64());
         last = update;
+    }
+    // A killed evaluator is restarted and training goes on; the new one evaluates versions
+    // newer than any the old one reported.
+    let evaluated_before = row(&last)["test_policy_version"].as_u64().unwrap_or(0);
+    kill9(evaluator);
+    train.until_where("restarted", |v| v["role"] == "evaluator");
+    let again = spawned_pid(&mut train, "evaluator");
+    assert_ne!(again, evaluator);
+    // Versions published from here on were never seen by the killed evaluator.
+    let first_after = train.until("update");
+    let killed_at = row(&first_after)["update"].as_u64().unwrap();
+    let published_at = row(&first_after)["published"].as_u64().unwrap();
+    loop {
+        let update = train.until("update");
+        let version = row(&update)["test_policy_version"].as_u64().unwrap_or(0);
+        if version > evaluated_before && version > published_at {
+            assert!(row(&update)["test_return"].as_f64().unwrap().is_finite());
+            break;
+        }
+        assert!(
+            row(&update)["update"].as_u64().unwrap() < killed_at + 200,
+            "no new evaluation since the evaluator restarted: {update}"
+        );
     }
     stop(train);
     let rows = check_rows(&run_dir);

@@ -11,6 +11,7 @@ use crate::adam::Adam;
 use crate::bc::{DemoSource, bc_loss};
 use crate::config::{BcConfig, PpoConfig};
 use crate::error::LearnerError;
+use crate::fused::{FusedMlps, PpoRowStats, PpoRows};
 use crate::gae::{GaeInput, compute_gae};
 use crate::grad::clip_grad_norm;
 use crate::ppo::{Minibatch, explained_variance, normalize_advantages, ppo_loss};
@@ -72,6 +73,23 @@ pub struct Learner {
     /// Minibatch shuffles and BC row sampling.
     rng: Pcg64,
     counters: Counters,
+    /// Train through [`crate::fused`] (MiniGrid MLPs on the CPU) instead of candle's graph.
+    fused: bool,
+}
+
+/// The per-update state of the path a PPO update runs on.
+enum UpdatePath {
+    Fused(Box<FusedMlps>),
+    Candle(CandleBatch),
+}
+
+/// The whole batch as candle tensors on the device once; minibatches are index_selects of it.
+struct CandleBatch {
+    obs: Tensor,
+    actions: Tensor,
+    log_probs: Tensor,
+    values: Tensor,
+    returns: Tensor,
 }
 
 impl Learner {
@@ -99,6 +117,7 @@ impl Learner {
                 Adam::new(params.group(g), config.ppo.lr, config.ppo.adam_eps)?,
             ));
         }
+        let fused = matches!(config.spec, ModelSpec::MinigridMlp { .. }) && device.is_cpu();
         Ok(Self {
             config,
             device: device.clone(),
@@ -107,7 +126,14 @@ impl Learner {
             optims,
             rng,
             counters,
+            fused,
         })
+    }
+
+    /// Trains through candle's graph even where the fused CPU path applies (the two compute
+    /// the same updates up to float rounding; tests compare them).
+    pub fn use_candle_path(&mut self) {
+        self.fused = false;
     }
 
     pub fn config(&self) -> &LearnerConfig {
@@ -181,22 +207,12 @@ impl Learner {
             bootstrap_on_timeout: cfg.bootstrap_on_timeout,
         });
 
-        // The whole batch on the device once; minibatches are index_selects of it.
-        let dev = &self.device;
-        let obs_all = self.net.obs_tensor(&rollout.obs)?;
-        let actions_all = Tensor::from_vec(
-            rollout
-                .actions
-                .iter()
-                .map(|&a| a as u32)
-                .collect::<Vec<_>>(),
-            batch,
-            dev,
-        )?;
-        let logp_all = Tensor::from_slice(&rollout.log_probs, batch, dev)?;
-        let values_all = Tensor::from_slice(&rollout.values, batch, dev)?;
-        let returns_all = Tensor::from_slice(&returns, batch, dev)?;
-
+        // MiniGrid on the CPU runs the fused path; everything else candle's graph.
+        let mut path = if self.fused {
+            UpdatePath::Fused(Box::new(FusedMlps::load(&self.optims)?))
+        } else {
+            UpdatePath::Candle(self.candle_batch(rollout, &returns)?)
+        };
         let mut sums = PpoStats::default();
         let mut count = 0usize;
         let mut order: Vec<u32> = (0..batch as u32).collect();
@@ -204,28 +220,26 @@ impl Learner {
             // A fresh shuffle of the batch every epoch, from the seeded RNG.
             order.shuffle(&mut self.rng);
             for chunk in order.chunks(mb_size) {
-                let idx = Tensor::from_slice(chunk, chunk.len(), dev)?;
                 // Advantage normalisation per minibatch.
                 let adv: Vec<f32> = chunk.iter().map(|&i| advantages[i as usize]).collect();
                 let adv = normalize_advantages(&adv);
-                let mb = Minibatch {
-                    obs: obs_all.index_select(&idx, 0)?,
-                    actions: actions_all.index_select(&idx, 0)?,
-                    old_log_probs: logp_all.index_select(&idx, 0)?,
-                    old_values: values_all.index_select(&idx, 0)?,
-                    advantages: Tensor::from_vec(adv, chunk.len(), dev)?,
-                    returns: returns_all.index_select(&idx, 0)?,
+                let (loss, norms) = match &mut path {
+                    UpdatePath::Fused(fused) => fused.ppo_minibatch(
+                        &PpoRows {
+                            obs: &rollout.obs,
+                            indices: chunk,
+                            actions: &rollout.actions,
+                            old_log_probs: &rollout.log_probs,
+                            old_values: &rollout.values,
+                            returns: &returns,
+                            advantages: &adv,
+                        },
+                        &cfg,
+                    ),
+                    UpdatePath::Candle(all) => self.candle_minibatch(all, chunk, adv, &cfg)?,
                 };
-                let loss = ppo_loss(&self.net, &mb, &cfg)?;
-                // One backward pass through both networks; then each group is clipped to
-                // max_grad_norm on its own and stepped by its own Adam (the paper's
-                // separate actor/critic optimisers; Procgen has one shared group).
-                let mut grads = loss.total.backward()?;
-                for (k, (_, adam)) in self.optims.iter_mut().enumerate() {
-                    let norm = clip_grad_norm(adam.vars(), &mut grads, cfg.max_grad_norm)?;
-                    sums.grad_norms[k] += norm;
-                    adam.step(&grads)?;
-                }
+                sums.grad_norms[0] += norms[0];
+                sums.grad_norms[1] += norms[1];
                 sums.policy_loss += loss.policy_loss as f64;
                 sums.value_loss += loss.value_loss as f64;
                 sums.entropy += loss.entropy as f64;
@@ -233,6 +247,9 @@ impl Learner {
                 sums.clipfrac += loss.clipfrac as f64;
                 count += 1;
             }
+        }
+        if let UpdatePath::Fused(fused) = &path {
+            fused.store(&mut self.optims)?;
         }
         let c = count as f64;
         self.counters.updates += 1;
@@ -248,10 +265,103 @@ impl Learner {
         })
     }
 
+    fn candle_batch(
+        &self,
+        rollout: &Rollout,
+        returns: &[f32],
+    ) -> Result<CandleBatch, LearnerError> {
+        let (dev, batch) = (&self.device, rollout.len());
+        let actions: Vec<u32> = rollout.actions.iter().map(|&a| a as u32).collect();
+        Ok(CandleBatch {
+            obs: self.net.obs_tensor(&rollout.obs)?,
+            actions: Tensor::from_vec(actions, batch, dev)?,
+            log_probs: Tensor::from_slice(&rollout.log_probs, batch, dev)?,
+            values: Tensor::from_slice(&rollout.values, batch, dev)?,
+            returns: Tensor::from_slice(returns, batch, dev)?,
+        })
+    }
+
+    /// One PPO minibatch through candle's graph: the loss, one backward pass through both
+    /// networks, then each group clipped to max_grad_norm on its own and stepped by its own
+    /// Adam (the paper's separate actor/critic optimisers; Procgen has one shared group).
+    fn candle_minibatch(
+        &mut self,
+        all: &CandleBatch,
+        chunk: &[u32],
+        advantages: Vec<f32>,
+        cfg: &PpoConfig,
+    ) -> Result<(PpoRowStats, [f64; 2]), LearnerError> {
+        let dev = &self.device;
+        let idx = Tensor::from_slice(chunk, chunk.len(), dev)?;
+        let mb = Minibatch {
+            obs: all.obs.index_select(&idx, 0)?,
+            actions: all.actions.index_select(&idx, 0)?,
+            old_log_probs: all.log_probs.index_select(&idx, 0)?,
+            old_values: all.values.index_select(&idx, 0)?,
+            advantages: Tensor::from_vec(advantages, chunk.len(), dev)?,
+            returns: all.returns.index_select(&idx, 0)?,
+        };
+        let loss = ppo_loss(&self.net, &mb, cfg)?;
+        let mut grads = loss.total.backward()?;
+        let mut norms = [0.0; 2];
+        for (k, (_, adam)) in self.optims.iter_mut().enumerate() {
+            norms[k] = clip_grad_norm(adam.vars(), &mut grads, cfg.max_grad_norm)?;
+            adam.step(&grads)?;
+        }
+        let terms = PpoRowStats {
+            policy_loss: loss.policy_loss,
+            value_loss: loss.value_loss,
+            entropy: loss.entropy,
+            approx_kl: loss.approx_kl,
+            clipfrac: loss.clipfrac,
+        };
+        Ok((terms, norms))
+    }
+
     /// One BC step: sample `bc.batch_size` rows, cross-entropy on the demo action, one step of
     /// the BC groups' own Adam (MiniGrid: the actor's; Procgen: the shared one); no clipping.
     /// Returns the loss before the step.
     pub fn bc_step(&mut self, demos: &mut dyn DemoSource) -> Result<f32, LearnerError> {
+        Ok(self.bc_steps(demos, 1)? as f32)
+    }
+
+    /// `steps` BC steps; returns the mean loss (NaN for 0 steps). On the fused path the
+    /// parameters are copied in once for all of them.
+    pub fn bc_steps(
+        &mut self,
+        demos: &mut dyn DemoSource,
+        steps: usize,
+    ) -> Result<f64, LearnerError> {
+        let mut fused = if self.fused {
+            Some(FusedMlps::load(&self.optims)?)
+        } else {
+            None
+        };
+        let mut run = || -> Result<f64, LearnerError> {
+            let mut total = 0.0;
+            for _ in 0..steps {
+                total += self.one_bc_step(demos, fused.as_mut())? as f64;
+            }
+            Ok(total)
+        };
+        let total = run();
+        // Steps taken before an error stand (the counter says so): store them either way.
+        if let Some(fused) = &fused {
+            fused.store(&mut self.optims)?;
+        }
+        let total = total?;
+        Ok(if steps == 0 {
+            f64::NAN
+        } else {
+            total / steps as f64
+        })
+    }
+
+    fn one_bc_step(
+        &mut self,
+        demos: &mut dyn DemoSource,
+        fused: Option<&mut FusedMlps>,
+    ) -> Result<f32, LearnerError> {
         if demos.num_rows() == 0 {
             return Err(LearnerError::Demos(
                 "behaviour cloning needs demonstrations, the source has none".into(),
@@ -265,7 +375,6 @@ impl Learner {
             )));
         }
         let batch = demos.sample(self.config.bc.batch_size, &mut self.rng)?;
-        let obs = self.net.obs_tensor(&batch.obs)?;
         let actions: Vec<u32> = batch.actions.iter().map(|&a| a as u32).collect();
         if let Some(a) = actions
             .iter()
@@ -275,6 +384,12 @@ impl Learner {
                 "demo action {a} is out of range"
             )));
         }
+        if let Some(fused) = fused {
+            let loss = fused.bc_step(&batch.obs, &batch.actions);
+            self.counters.bc_steps += 1;
+            return Ok(loss);
+        }
+        let obs = self.net.obs_tensor(&batch.obs)?;
         let actions = Tensor::from_vec(actions, batch.actions.len(), &self.device)?;
         let loss = bc_loss(&self.net, &obs, &actions)?;
         let value = loss.to_dtype(DType::F32)?.to_scalar::<f32>()?;
@@ -287,23 +402,6 @@ impl Learner {
         }
         self.counters.bc_steps += 1;
         Ok(value)
-    }
-
-    /// `steps` BC steps; returns the mean loss (NaN for 0 steps).
-    pub fn bc_steps(
-        &mut self,
-        demos: &mut dyn DemoSource,
-        steps: usize,
-    ) -> Result<f64, LearnerError> {
-        let mut total = 0.0;
-        for _ in 0..steps {
-            total += self.bc_step(demos)? as f64;
-        }
-        Ok(if steps == 0 {
-            f64::NAN
-        } else {
-            total / steps as f64
-        })
     }
 }
 

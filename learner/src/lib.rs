@@ -9,6 +9,7 @@ pub mod bc;
 pub mod checkpoint;
 pub mod config;
 pub mod error;
+mod fused;
 pub mod gae;
 pub mod grad;
 pub mod learner;

@@ -2,6 +2,8 @@
 //! minibatches), one BC step (256 rows) and the IMPALA forward+backward at batch 256, on
 //! synthetic inputs from a seeded RNG (the timings do not depend on the values). Prints one
 //! JSON object; `benches/learner_torch.py` does the same computation in PyTorch.
+//! `--candle-path` times the MiniGrid parts through candle's graph instead of the learner's
+//! fused CPU path.
 
 use std::time::Instant;
 
@@ -34,6 +36,10 @@ pub struct LearnerBenchArgs {
     /// IMPALA batch size.
     #[arg(long, default_value_t = 256)]
     pub impala_batch: usize,
+    /// Run the MiniGrid PPO update and BC step through candle's graph instead of the
+    /// learner's fused CPU path (to compare the two).
+    #[arg(long)]
+    pub candle_path: bool,
 }
 
 /// Milliseconds per iteration: median, min, max.
@@ -108,6 +114,9 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
         seed: 0,
     };
     let mut learner = Learner::new(config, &device)?;
+    if args.candle_path {
+        learner.use_candle_path();
+    }
 
     let rollout = synthetic_rollout(&mut rng, 2048);
     let ppo = time(2, args.ppo_iters, || {
@@ -150,6 +159,8 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
         "bench": "learner",
         "framework": "candle",
         "device": "cpu",
+        // MiniGrid PPO and BC: the fused CPU path (learner/src/fused) or candle's graph.
+        "minigrid_path": if args.candle_path { "candle" } else { "fused" },
         "rayon_threads": std::env::var("RAYON_NUM_THREADS").ok(),
         "ppo_update_2048x4x4": summary(ppo),
         "bc_step_256": summary(bc),

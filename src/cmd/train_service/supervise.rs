@@ -263,8 +263,9 @@ async fn drive(
     for index in 0..config.actors.count {
         spawn_actor(launch, children, &grpc, index)?;
     }
-    if let Some(args) = plan::evaluator_args(config, &grpc) {
-        let pid = children.spawn(Role::Evaluator, &args)?;
+    let evaluator_args = plan::evaluator_args(config, &grpc);
+    if let Some(args) = &evaluator_args {
+        let pid = children.spawn(Role::Evaluator, args)?;
         print(&json!({"event": "spawned", "role": "evaluator", "pid": pid}));
     }
     let mut evaluations: Option<std::fs::File> = None;
@@ -349,6 +350,14 @@ async fn drive(
                 count_restart(&mut restarts, children, Role::Actor(index), &status)?;
                 print(&json!({"event": "restarted", "role": "actor", "actor_id": index}));
                 spawn_actor(launch, children, &grpc, index)?;
+            }
+            Event::Exited(Role::Evaluator, status) if let Some(args) = &evaluator_args => {
+                // Evaluation only reads weights and reports: a dead evaluator never stops
+                // training, and a fresh one picks up the latest version.
+                count_restart(&mut restarts, children, Role::Evaluator, &status)?;
+                print(&json!({"event": "restarted", "role": "evaluator"}));
+                let pid = children.spawn(Role::Evaluator, args)?;
+                print(&json!({"event": "spawned", "role": "evaluator", "pid": pid}));
             }
             Event::Exited(role, status) => {
                 anyhow::bail!(
