@@ -37,6 +37,8 @@ fn bench_train_prints_rows_ratios_and_curves() {
             "1,2",
             "--envs",
             "4",
+            "--rounds",
+            "2",
             "--out",
         ])
         .arg(&out)
@@ -65,14 +67,18 @@ fn bench_train_prints_rows_ratios_and_curves() {
             )
         })
         .collect();
+    let round: [(String, String, u64); 3] = [
+        ("O1Dlhb".into(), "default".into(), 2),
+        ("MN12S10".into(), "ppo".into(), 1),
+        ("MN12S10".into(), "ppo".into(), 2),
+    ];
     assert_eq!(
         kinds,
-        [
-            ("O1Dlhb".into(), "default".into(), 2),
-            ("MN12S10".into(), "ppo".into(), 1),
-            ("MN12S10".into(), "ppo".into(), 2),
-        ]
+        [round.clone(), round].concat(),
+        "two rounds of the same runs"
     );
+    let rounds: Vec<u64> = rows.iter().map(|r| r["round"].as_u64().unwrap()).collect();
+    assert_eq!(rounds, [0, 0, 0, 1, 1, 1]);
     for row in rows {
         assert_eq!(row["impl"], "headstart", "{row}");
         assert_eq!(row["stopped"], "total_frames", "{row}");
@@ -86,7 +92,7 @@ fn bench_train_prints_rows_ratios_and_curves() {
     }
 
     let ratios = report["ratios"].as_array().unwrap();
-    assert_eq!(ratios.len(), 3);
+    assert_eq!(ratios.len(), 6);
     for ratio in ratios {
         assert!(ratio["fps"].as_f64().is_some(), "{ratio}");
         // --skip-torch: nothing to divide by.
@@ -96,10 +102,27 @@ fn bench_train_prints_rows_ratios_and_curves() {
         );
     }
 
+    // Medians over the rounds, one entry per pair.
+    let summary = report["summary"].as_array().unwrap();
+    assert_eq!(summary.len(), 3, "{summary:?}");
+    for (entry, ratio) in summary.iter().zip(ratios) {
+        assert_eq!(entry["name"], ratio["name"]);
+        let fps: Vec<f64> = entry["fps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f.as_f64().unwrap())
+            .collect();
+        assert_eq!(fps.len(), 2, "{entry}");
+        let median = entry["fps_median"].as_f64().unwrap();
+        assert!((median - (fps[0] + fps[1]) / 2.0).abs() < 1e-6, "{entry}");
+        assert!(entry["fps_ratio_of_medians"].is_null(), "{entry}");
+    }
+
     let curves = report["curves"].as_array().unwrap();
     assert_eq!(
         curves.len(),
-        6,
+        12,
         "frames and wall charts per pair: {curves:?}"
     );
     for curve in curves {
@@ -126,7 +149,7 @@ fn bench_train_prints_rows_ratios_and_curves() {
         String::from_utf8_lossy(&plotted.stderr)
     );
     let printed: Value = serde_json::from_slice(&plotted.stdout).unwrap();
-    assert_eq!(printed["runs"], 3);
+    assert_eq!(printed["runs"], 6);
     assert!(std::fs::read(&combined).unwrap().starts_with(b"\x89PNG"));
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -31,7 +31,7 @@ impl Policy {
                 loaded.policy_version
             )));
         }
-        let network = Network::new(&loaded.spec, &loaded.tensors, &Device::Cpu)?;
+        let network = Network::for_inference(&loaded.spec, &loaded.tensors, &Device::Cpu)?;
         Ok(Self::new(network, version))
     }
 
@@ -69,10 +69,6 @@ impl Policy {
 
     /// V(s) of every observation in the slot-major batch `obs`.
     pub fn values(&self, obs: &[u8]) -> Result<Vec<f32>, ActorError> {
-        let out = self.network.forward(&self.network.obs_tensor(obs)?)?;
-        Ok(out
-            .values
-            .to_vec1()
-            .map_err(headstart_policy::PolicyError::from)?)
+        Ok(self.network.values(obs)?)
     }
 }

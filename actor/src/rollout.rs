@@ -104,11 +104,10 @@ pub fn collect_rollout(
         }
         let mut truncation_values = vec![0f32; n];
         if !cut.is_empty() {
-            let mut finals = Vec::with_capacity(cut.len() * obs_len);
-            for &e in &cut {
-                finals.extend_from_slice(env.final_observation(e));
-            }
-            for (&e, v) in cut.iter().zip(policy.values(&finals)?) {
+            for (&e, v) in cut
+                .iter()
+                .zip(policy.values(&env.final_observations(&cut))?)
+            {
                 truncation_values[e] = v;
             }
         }

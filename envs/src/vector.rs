@@ -52,6 +52,15 @@ pub trait VecEnv {
     /// The observation slot `env_index`'s episode ended on; meaningful only right after a
     /// step where that slot terminated or truncated.
     fn final_observation(&self, env_index: usize) -> &[u8];
+    /// The final observations of `slots`, concatenated in that order (the batch whose
+    /// values bootstrap time-outs).
+    fn final_observations(&self, slots: &[usize]) -> Vec<u8> {
+        let mut out = Vec::new();
+        for &e in slots {
+            out.extend_from_slice(self.final_observation(e));
+        }
+        out
+    }
     /// Episodes that finished during the last step (empty most steps).
     fn finished_episodes(&self) -> &[EpisodeRecord];
 }

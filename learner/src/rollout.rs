@@ -145,11 +145,7 @@ pub fn collect_rollout(
                 .filter(|&e| env.truncated()[e] && !env.terminated()[e])
                 .collect();
             if !cut.is_empty() {
-                let mut finals = Vec::with_capacity(cut.len() * obs_len);
-                for &e in &cut {
-                    finals.extend_from_slice(env.final_observation(e));
-                }
-                let v: Vec<f32> = net.forward(&net.obs_tensor(&finals)?)?.values.to_vec1()?;
+                let v = net.values(&env.final_observations(&cut))?;
                 for (k, &e) in cut.iter().enumerate() {
                     trunc_values[e] = v[k];
                 }
@@ -158,9 +154,6 @@ pub fn collect_rollout(
         r.truncation_values.extend_from_slice(&trunc_values);
         episodes.extend_from_slice(env.finished_episodes());
     }
-    r.last_values = net
-        .forward(&net.obs_tensor(env.observations())?)?
-        .values
-        .to_vec1()?;
+    r.last_values = net.values(env.observations())?;
     Ok(r)
 }

@@ -261,7 +261,14 @@ impl<E: VecEnv> SerialRun<E> {
     ) -> Result<Rollout, LearnerError> {
         let n = self.env.num_envs();
         let obs_len = self.config.learner.spec.obs_len();
-        let net: &Network = self.learner.network();
+        // Acting through the same host-side inference the actors build from each published
+        // version, so serial and service actions agree bit for bit.
+        let learner = &self.learner;
+        let net = Network::for_inference(
+            &self.config.learner.spec,
+            &learner.params().tensor_map(),
+            learner.device(),
+        )?;
         let mut r = Rollout::with_capacity(num_steps, n, obs_len);
         for _ in 0..num_steps {
             let obs = self.env.observations();
@@ -288,11 +295,7 @@ impl<E: VecEnv> SerialRun<E> {
             // with `bootstrap_on_timeout`); the env has already auto-reset those slots.
             let mut truncation_values = vec![0f32; n];
             if !cut.is_empty() {
-                let mut finals = Vec::with_capacity(cut.len() * obs_len);
-                for &e in &cut {
-                    finals.extend_from_slice(self.env.final_observation(e));
-                }
-                let values: Vec<f32> = net.forward(&net.obs_tensor(&finals)?)?.values.to_vec1()?;
+                let values = net.values(&self.env.final_observations(&cut))?;
                 for (&e, v) in cut.iter().zip(values) {
                     truncation_values[e] = v;
                 }
@@ -302,10 +305,7 @@ impl<E: VecEnv> SerialRun<E> {
                 .step(&self.env, &act.actions, &levels, finished)?;
             records.extend_from_slice(self.env.finished_episodes());
         }
-        r.last_values = net
-            .forward(&net.obs_tensor(self.env.observations())?)?
-            .values
-            .to_vec1()?;
+        r.last_values = net.values(self.env.observations())?;
         Ok(r)
     }
 

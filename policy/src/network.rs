@@ -2,10 +2,12 @@
 //! flow into the vars) or from decoded weights bytes for inference (plain tensors, no graph).
 
 use std::collections::HashMap;
+use std::sync::Arc;
 
 use candle_core::{D, DType, Device, Tensor};
 
 use crate::error::PolicyError;
+use crate::host_mlp::{Activations, HostMlp, obs_to_f32};
 use crate::impala::Impala;
 use crate::mlp::Mlp;
 use crate::params::check_tensors;
@@ -34,12 +36,21 @@ pub struct Act {
     pub values: Vec<f32>,
 }
 
+/// Host copies of the MiniGrid actor and critic, for inference without a tensor graph.
+struct HostMlps {
+    actor: HostMlp,
+    critic: HostMlp,
+}
+
 /// Actor + critic of one [`ModelSpec`].
 #[derive(Clone)]
 pub struct Network {
     spec: ModelSpec,
     body: Body,
     device: Device,
+    /// Set by [`Network::for_inference`] (MiniGrid on the CPU): the acting methods run on
+    /// these copies instead of candle.
+    host: Option<Arc<HostMlps>>,
 }
 
 impl Network {
@@ -61,7 +72,30 @@ impl Network {
             spec: spec.clone(),
             body,
             device: device.clone(),
+            host: None,
         })
+    }
+
+    /// A network for acting only: as [`Network::new`], and for the MiniGrid MLPs on the CPU
+    /// the parameters are also copied to the host once, so [`Network::act`],
+    /// [`Network::act_per_slot`] and [`Network::values`] skip candle (about 30 small tensor
+    /// ops per step, each allocating its output). Later changes to `tensors` are not seen:
+    /// build one per weights version. Logits agree with [`Network::forward`] to float
+    /// rounding (tested); every actor and the serial mode act through this, so their
+    /// actions agree bit for bit.
+    pub fn for_inference(
+        spec: &ModelSpec,
+        tensors: &HashMap<String, Tensor>,
+        device: &Device,
+    ) -> Result<Self, PolicyError> {
+        let mut net = Self::new(spec, tensors, device)?;
+        if matches!(spec, ModelSpec::MinigridMlp { .. }) && device.is_cpu() {
+            net.host = Some(Arc::new(HostMlps {
+                actor: HostMlp::from_tensors("actor", tensors)?,
+                critic: HostMlp::from_tensors("critic", tensors)?,
+            }));
+        }
+        Ok(net)
     }
 
     pub fn spec(&self) -> &ModelSpec {
@@ -76,13 +110,7 @@ impl Network {
     /// (MiniGrid: no scaling, no one-hot, as the paper; Procgen scales inside the model).
     pub fn obs_tensor(&self, obs: &[u8]) -> Result<Tensor, PolicyError> {
         let obs_len = self.spec.obs_len();
-        if obs.is_empty() || !obs.len().is_multiple_of(obs_len) {
-            return Err(PolicyError::ObsShape {
-                len: obs.len(),
-                obs_len,
-            });
-        }
-        let batch = obs.len() / obs_len;
+        let batch = self.batch_of(obs)?;
         let values: Vec<f32> = obs.iter().map(|&b| f32::from(b)).collect();
         let t = match &self.spec {
             ModelSpec::MinigridMlp { .. } => {
@@ -96,6 +124,48 @@ impl Network {
             } => Tensor::from_vec(values, (batch, *height, *width, *channels), &self.device)?,
         };
         Ok(t)
+    }
+
+    /// Rows in a slot-major u8 observation batch (an error unless whole and non-empty).
+    fn batch_of(&self, obs: &[u8]) -> Result<usize, PolicyError> {
+        let obs_len = self.spec.obs_len();
+        if obs.is_empty() || !obs.len().is_multiple_of(obs_len) {
+            return Err(PolicyError::ObsShape {
+                len: obs.len(),
+                obs_len,
+            });
+        }
+        Ok(obs.len() / obs_len)
+    }
+
+    /// Logits `[B * num_actions]` and values `[B]` of a u8 batch, on the host copies when
+    /// there are some, else through [`Network::forward`].
+    fn infer(&self, obs: &[u8]) -> Result<(Vec<f32>, Vec<f32>), PolicyError> {
+        let Some(host) = &self.host else {
+            let out = self.forward(&self.obs_tensor(obs)?)?;
+            return Ok((out.logits.flatten_all()?.to_vec1()?, out.values.to_vec1()?));
+        };
+        let batch = self.batch_of(obs)?;
+        let mut x = Vec::new();
+        obs_to_f32(obs, &mut x);
+        let (mut actor, mut critic) = (Activations::default(), Activations::default());
+        host.actor.forward(&x, batch, &mut actor);
+        host.critic.forward(&x, batch, &mut critic);
+        Ok((actor.out, critic.out))
+    }
+
+    /// V(s) of every observation in the slot-major u8 batch `obs` (the critic only, where
+    /// the network is separate).
+    pub fn values(&self, obs: &[u8]) -> Result<Vec<f32>, PolicyError> {
+        let Some(host) = &self.host else {
+            return Ok(self.forward(&self.obs_tensor(obs)?)?.values.to_vec1()?);
+        };
+        let batch = self.batch_of(obs)?;
+        let mut x = Vec::new();
+        obs_to_f32(obs, &mut x);
+        let mut critic = Activations::default();
+        host.critic.forward(&x, batch, &mut critic);
+        Ok(critic.out)
     }
 
     /// Logits and values for an f32 observation tensor made by [`Network::obs_tensor`]
@@ -130,13 +200,12 @@ impl Network {
     /// One acting step on a slot-major u8 observation batch: forward pass, then one action
     /// per row sampled on the host with the seeded `rng`.
     pub fn act(&self, obs: &[u8], rng: &mut rand_pcg::Pcg64) -> Result<Act, PolicyError> {
-        let out = self.forward(&self.obs_tensor(obs)?)?;
-        let logits: Vec<f32> = out.logits.flatten_all()?.to_vec1()?;
+        let (logits, values) = self.infer(obs)?;
         let sample = sample_actions(&logits, self.spec.num_actions(), rng)?;
         Ok(Act {
             actions: sample.actions,
             log_probs: sample.log_probs,
-            values: out.values.to_vec1()?,
+            values,
         })
     }
 
@@ -148,8 +217,7 @@ impl Network {
         obs: &[u8],
         rngs: &mut [rand_pcg::Pcg64],
     ) -> Result<Act, PolicyError> {
-        let out = self.forward(&self.obs_tensor(obs)?)?;
-        let logits: Vec<f32> = out.logits.flatten_all()?.to_vec1()?;
+        let (logits, values) = self.infer(obs)?;
         let num_actions = self.spec.num_actions();
         if logits.len() != rngs.len() * num_actions {
             return Err(PolicyError::SlotCount {
@@ -167,7 +235,7 @@ impl Network {
         Ok(Act {
             actions,
             log_probs,
-            values: out.values.to_vec1()?,
+            values,
         })
     }
 }

@@ -221,3 +221,50 @@ fn im2col_conv_matches_candle_conv2d_forward_and_backward() {
         }
     }
 }
+
+/// `Network::for_inference` (host copies of the MiniGrid MLPs) computes what candle's
+/// forward pass computes, to float rounding, and acts the same.
+#[test]
+fn host_inference_matches_the_candle_forward_pass() {
+    use headstart_policy::slot_rng;
+    use rand::Rng;
+
+    let spec = ModelSpec::minigrid();
+    let dev = Device::Cpu;
+    let params = Params::init(&spec, &mut Pcg64::seed_from_u64(8), &dev).unwrap();
+    let candle = Network::new(&spec, &params.tensor_map(), &dev).unwrap();
+    let host = Network::for_inference(&spec, &params.tensor_map(), &dev).unwrap();
+    let mut rng = Pcg64::seed_from_u64(9);
+    let batch = 37;
+    let obs: Vec<u8> = (0..batch * spec.obs_len())
+        .map(|_| rng.random_range(0..11))
+        .collect();
+    let mut rngs_a: Vec<_> = (0..batch as u32).map(|s| slot_rng(1, s)).collect();
+    let mut rngs_b = rngs_a.clone();
+    let a = candle.act_per_slot(&obs, &mut rngs_a).unwrap();
+    let b = host.act_per_slot(&obs, &mut rngs_b).unwrap();
+    for (x, y) in a
+        .values
+        .iter()
+        .zip(&b.values)
+        .chain(a.log_probs.iter().zip(&b.log_probs))
+    {
+        assert!((x - y).abs() <= 1e-5 * x.abs().max(1.0), "{x} vs {y}");
+    }
+    assert_eq!(a.actions, b.actions);
+    assert_eq!(host.values(&obs).unwrap(), b.values);
+    // Bad shapes are the same error on both paths.
+    assert!(host.values(&obs[1..]).is_err());
+    assert!(host.act_per_slot(&[], &mut rngs_b).is_err());
+    // Later changes to the tensors do not reach the copies.
+    let before = host.values(&obs).unwrap();
+    params
+        .assign(
+            &Params::init(&spec, &mut Pcg64::seed_from_u64(10), &dev)
+                .unwrap()
+                .tensor_map(),
+        )
+        .unwrap();
+    assert_eq!(host.values(&obs).unwrap(), before);
+    assert_ne!(candle.values(&obs).unwrap(), before);
+}

@@ -32,7 +32,7 @@ const DEFAULT_DEMOS: &str = "data/O1Dlhb_bot.safetensors";
 /// Frames per PPO update in every run (Table A, MiniGrid).
 const STEPS_PER_UPDATE: u64 = 2048;
 
-#[derive(Args, Debug)]
+#[derive(Args, Debug, Clone)]
 pub struct TrainBenchArgs {
     /// Print JSON (the only output format; accepted for symmetry with the other benches).
     #[arg(long)]
@@ -70,6 +70,10 @@ pub struct TrainBenchArgs {
     /// Folder for the run folders and curves.
     #[arg(long, default_value = "runs/bench-train")]
     pub out: PathBuf,
+    /// Run everything this many times, alternating ours and torch (`--out/round-K/` each);
+    /// `summary` gives the medians over rounds, since one run of either side is noisy.
+    #[arg(long, default_value_t = 1)]
+    pub rounds: usize,
 }
 
 /// One measured run, as printed in `rows`.
@@ -80,18 +84,112 @@ struct RunRow {
 
 pub fn bench(args: TrainBenchArgs) -> anyhow::Result<()> {
     check(&args)?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
     let load_before = load_average();
     let exe = std::env::current_exe().context("locating this executable")?;
     let mut rows = Vec::new();
     let mut ratios = Vec::new();
     let mut curves = Vec::new();
+    for round in 0..args.rounds {
+        let out = if args.rounds == 1 {
+            args.out.clone()
+        } else {
+            args.out.join(format!("round-{round}"))
+        };
+        let round_args = TrainBenchArgs {
+            out,
+            ..args.clone()
+        };
+        let first_row = rows.len();
+        let first_ratio = ratios.len();
+        one_round(&exe, &round_args, &mut rows, &mut ratios, &mut curves)?;
+        for item in rows[first_row..]
+            .iter_mut()
+            .chain(&mut ratios[first_ratio..])
+        {
+            item["round"] = round.into();
+        }
+    }
 
+    let out = json!({
+        "bench": "train",
+        "load_average_before": load_before,
+        "load_average_after": load_average(),
+        "cores": std::thread::available_parallelism().map(|n| n.get()).ok(),
+        // Inherited by every role; the learner's candle threads depend on it.
+        "rayon_num_threads": std::env::var("RAYON_NUM_THREADS").ok(),
+        "rounds": args.rounds,
+        "rows": rows,
+        "ratios": ratios,
+        "summary": summarize(&ratios),
+        "curves": curves,
+    });
+    println!("{out}");
+    Ok(())
+}
+
+/// Per pair (in first-seen order): every round's fps of both sides, their medians, and the
+/// ratio of the medians.
+fn summarize(ratios: &[Value]) -> Value {
+    let mut names: Vec<&str> = Vec::new();
+    for r in ratios {
+        let name = r["name"].as_str().unwrap_or_default();
+        if !names.contains(&name) {
+            names.push(name);
+        }
+    }
+    let median = |mut xs: Vec<f64>| -> Option<f64> {
+        xs.sort_by(f64::total_cmp);
+        let n = xs.len();
+        match n {
+            0 => None,
+            _ if n % 2 == 1 => Some(xs[n / 2]),
+            _ => Some((xs[n / 2 - 1] + xs[n / 2]) / 2.0),
+        }
+    };
+    let summary: Vec<Value> = names
+        .into_iter()
+        .map(|name| {
+            let pick = |key: &str| -> Vec<f64> {
+                ratios
+                    .iter()
+                    .filter(|r| r["name"] == name)
+                    .filter_map(|r| r[key].as_f64())
+                    .collect()
+            };
+            let (ours, torch) = (pick("fps"), pick("torch_fps"));
+            let (ours_median, torch_median) = (median(ours.clone()), median(torch.clone()));
+            let ratio = match (ours_median, torch_median) {
+                (Some(a), Some(b)) if b > 0.0 => Some(a / b),
+                _ => None,
+            };
+            json!({
+                "name": name,
+                "fps": ours,
+                "torch_fps": torch,
+                "fps_median": ours_median,
+                "torch_fps_median": torch_median,
+                "fps_ratio_of_medians": ratio,
+            })
+        })
+        .collect();
+    Value::Array(summary)
+}
+
+/// One round: the default job and its torch counterpart, then torch MN12S10 and ours with
+/// each actor count.
+fn one_round(
+    exe: &Path,
+    args: &TrainBenchArgs,
+    rows: &mut Vec<Value>,
+    ratios: &mut Vec<Value>,
+    curves: &mut Vec<String>,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     if !args.skip_default {
         let ours = run_ours(
-            &exe,
-            &args,
+            exe,
+            args,
             "default-o1dlhb",
             None,
             &[
@@ -109,21 +207,21 @@ pub fn bench(args: TrainBenchArgs) -> anyhow::Result<()> {
                     args.pretrain_steps.to_string(),
                 ];
                 extra.extend(["--target-return".into(), args.target_return.to_string()]);
-                run_torch(&args, "torch-o1dlhb", "O1Dlhb", "default", &extra)
+                run_torch(args, "torch-o1dlhb", "O1Dlhb", "default", &extra)
             })
             .transpose()?;
         if let Some(torch) = &torch {
             rows.push(torch.row.clone());
         }
         finish_pair(
-            &args,
+            args,
             "O1Dlhb default job",
             "o1dlhb",
             ours,
             torch.as_ref(),
-            &mut rows,
-            &mut ratios,
-            &mut curves,
+            rows,
+            ratios,
+            curves,
         )?;
     }
 
@@ -133,7 +231,7 @@ pub fn bench(args: TrainBenchArgs) -> anyhow::Result<()> {
     let torch_mn = (!args.skip_torch)
         .then(|| {
             run_torch(
-                &args,
+                args,
                 "torch-mn12s10-ppo",
                 "MN12S10",
                 "ppo",
@@ -147,8 +245,8 @@ pub fn bench(args: TrainBenchArgs) -> anyhow::Result<()> {
     let total = args.frames.div_ceil(STEPS_PER_UPDATE) * STEPS_PER_UPDATE;
     for &count in &args.actors {
         let ours = run_ours(
-            &exe,
-            &args,
+            exe,
+            args,
             &format!("ppo-mn12s10-a{count}"),
             Some(&config),
             &[
@@ -159,35 +257,26 @@ pub fn bench(args: TrainBenchArgs) -> anyhow::Result<()> {
             json!({"task": "MN12S10", "mode": "ppo", "actors": count, "envs": args.envs}),
         )?;
         finish_pair(
-            &args,
+            args,
             &format!("MN12S10 PPO only, {count} actor(s) x {} envs", args.envs),
             &format!("mn12s10-a{count}"),
             ours,
             torch_mn.as_ref(),
-            &mut rows,
-            &mut ratios,
-            &mut curves,
+            rows,
+            ratios,
+            curves,
         )?;
     }
 
-    let out = json!({
-        "bench": "train",
-        "load_average_before": load_before,
-        "load_average_after": load_average(),
-        "cores": std::thread::available_parallelism().map(|n| n.get()).ok(),
-        // Inherited by every role; the learner's candle threads depend on it.
-        "rayon_num_threads": std::env::var("RAYON_NUM_THREADS").ok(),
-        "rows": rows,
-        "ratios": ratios,
-        "curves": curves,
-    });
-    println!("{out}");
     Ok(())
 }
 
 fn check(args: &TrainBenchArgs) -> anyhow::Result<()> {
     if args.frames == 0 || args.torch_frames == 0 {
         return Err(bad_input("--frames and --torch-frames must be at least 1"));
+    }
+    if args.rounds == 0 {
+        return Err(bad_input("--rounds must be at least 1"));
     }
     if args.actors.is_empty() || args.actors.contains(&0) {
         return Err(bad_input("--actors: give actor counts of at least 1"));

@@ -690,16 +690,39 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
         let rollout_wait = waiting_since.elapsed();
         let ppo_since = std::time::Instant::now();
         let rollout = rollout_from_batch(&batch, config.spec.obs_len())?;
-        let (back, stats) = tokio::task::spawn_blocking(move || {
+        let first_bc_step = learner.counters().bc_steps;
+        let ppo = tokio::task::spawn_blocking(move || {
             let stats = learner.ppo_update(&rollout);
             (learner, stats)
-        })
-        .await?;
+        });
+        // This update's BC rows depend only on the BC steps' seeds and on the demos table as
+        // this version's commit left it (done before NextRollout answered), not on the PPO
+        // result: they are fetched while PPO runs.
+        let prefetch = async {
+            if args.bc_batches == 0 {
+                return Ok(None);
+            }
+            fetch_demos(&mut link, &config, first_bc_step, args.bc_batches).await
+        };
+        let (ppo, demos) = tokio::join!(ppo, prefetch);
+        let (back, stats) = ppo?;
         learner = back;
         let stats = stats?;
+        let demos = demos?;
         let ppo_time = ppo_since.elapsed();
         let bc_since = std::time::Instant::now();
-        let (back, bc_loss) = bc_phase(&mut link, learner, args.bc_batches).await?;
+        let (back, bc_loss) = match demos {
+            Some(mut demos) => {
+                let steps = args.bc_batches;
+                let (back, loss) = tokio::task::spawn_blocking(move || {
+                    let loss = learner.bc_steps(&mut demos, steps);
+                    (learner, loss)
+                })
+                .await?;
+                (back, Some(loss?))
+            }
+            None => (learner, None),
+        };
         learner = back;
         let bc_time = bc_since.elapsed();
         let Some(server) = link.stats().await? else {
@@ -744,7 +767,8 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
             "wall_s": run.wall_s(),
             "weights_sha256": &blob.sha256,
             // Waiting for this version's rollouts (actors stepping, transport), the PPO
-            // epochs, the BC batches (SampleDemos included); checkpoint and publish follow.
+            // epochs (the BC rows' SampleDemos run meanwhile), the BC steps; checkpoint and
+            // publish follow.
             "phase_ms": {
                 "rollout_wait": rollout_wait.as_secs_f64() * 1e3,
                 "ppo": ppo_time.as_secs_f64() * 1e3,

@@ -2,16 +2,17 @@
 //! moments beside its parameters, so a whole PPO minibatch step runs without a tensor graph.
 
 use candle_core::Tensor;
-use headstart_policy::tanh::tanh_f32;
+use headstart_policy::dense::Dense;
+use headstart_policy::host_mlp::{Activations, HostMlp, layer_part};
 
-use super::dense::{Dense, layer_part};
 use crate::adam::{Adam, BETA1, BETA2};
 use crate::error::LearnerError;
 
 /// The three layers' parameters, gradients and Adam state.
 pub(crate) struct FusedMlp {
-    /// fc1, fc2, head.
-    params: [Dense; 3],
+    /// The parameters, as the actors' host inference holds them.
+    net: HostMlp,
+    /// fc1, fc2, head, shaped as the parameters.
     grads: [Dense; 3],
     first_moment: [Dense; 3],
     second_moment: [Dense; 3],
@@ -19,15 +20,7 @@ pub(crate) struct FusedMlp {
     eps: f64,
     /// Adam steps taken (the `t` of the bias corrections).
     step: u64,
-}
-
-/// What a forward pass keeps for the backward pass, sized for one batch.
-#[derive(Default)]
-pub(crate) struct Activations {
-    pub(crate) h1: Vec<f32>,
-    pub(crate) h2: Vec<f32>,
-    pub(crate) out: Vec<f32>,
-    /// Scratch for the backward pass: dL/dh2, then dL/dh1.
+    /// Backward-pass scratch: dL/dh2, then dL/dh1.
     dh2: Vec<f32>,
     dh1: Vec<f32>,
 }
@@ -65,13 +58,15 @@ impl FusedMlp {
         }
         let grads = std::array::from_fn(|i| Dense::zeros(params[i].inputs(), params[i].outputs()));
         Ok(Self {
-            params,
+            net: HostMlp { layers: params },
             grads,
             first_moment,
             second_moment,
             lr: adam.lr,
             eps: adam.eps,
             step: adam.step,
+            dh2: Vec::new(),
+            dh1: Vec::new(),
         })
     }
 
@@ -91,7 +86,7 @@ impl FusedMlp {
             let shape = var.shape().clone();
             let device = var.device();
             var.set(&Tensor::from_vec(
-                pick(&self.params[layer]),
+                pick(&self.net.layers[layer]),
                 shape.clone(),
                 device,
             )?)?;
@@ -110,44 +105,26 @@ impl FusedMlp {
     }
 
     pub(crate) fn inputs(&self) -> usize {
-        self.params[0].inputs()
+        self.net.inputs()
     }
 
-    pub(crate) fn outputs(&self) -> usize {
-        self.params[2].outputs()
-    }
-
-    /// Forward pass of `x [B, in]`: `act.out [B, out]`, keeping the hidden activations.
+    /// Forward pass of `x [B, in]` into `act`, keeping what the backward pass needs.
     pub(crate) fn forward(&self, x: &[f32], batch: usize, act: &mut Activations) {
-        let hidden = self.params[0].outputs();
-        act.h1.resize(batch * hidden, 0.0);
-        act.h2.resize(batch * hidden, 0.0);
-        act.out.resize(batch * self.outputs(), 0.0);
-        self.params[0].forward(x, batch, &mut act.h1);
-        act.h1.iter_mut().for_each(|h| *h = tanh_f32(*h));
-        self.params[1].forward(&act.h1, batch, &mut act.h2);
-        act.h2.iter_mut().for_each(|h| *h = tanh_f32(*h));
-        self.params[2].forward(&act.h2, batch, &mut act.out);
+        self.net.forward(x, batch, act);
     }
 
     /// Backward pass from `d_out = dL/d out [B, out]` into `self.grads` (overwritten).
     /// tanh's derivative comes from its saved output: `1 - h^2`.
-    pub(crate) fn backward(
-        &mut self,
-        x: &[f32],
-        batch: usize,
-        act: &mut Activations,
-        d_out: &[f32],
-    ) {
-        let [fc1, fc2, head] = &self.params;
+    pub(crate) fn backward(&mut self, x: &[f32], batch: usize, act: &Activations, d_out: &[f32]) {
+        let [fc1, fc2, head] = &self.net.layers;
         let [g1, g2, g3] = &mut self.grads;
-        act.dh2.resize(act.h2.len(), 0.0);
-        act.dh1.resize(act.h1.len(), 0.0);
-        head.backward(&act.h2, d_out, batch, g3, Some(&mut act.dh2));
-        tanh_backward(&mut act.dh2, &act.h2);
-        fc2.backward(&act.h1, &act.dh2, batch, g2, Some(&mut act.dh1));
-        tanh_backward(&mut act.dh1, &act.h1);
-        fc1.backward(x, &act.dh1, batch, g1, None);
+        self.dh2.resize(act.h2.len(), 0.0);
+        self.dh1.resize(act.h1.len(), 0.0);
+        head.backward(&act.h2, d_out, batch, g3, Some(&mut self.dh2));
+        tanh_backward(&mut self.dh2, &act.h2);
+        fc2.backward(&act.h1, &self.dh2, batch, g2, Some(&mut self.dh1));
+        tanh_backward(&mut self.dh1, &act.h1);
+        fc1.backward(x, &self.dh1, batch, g1, None);
     }
 
     /// The L2 norm of all gradients, clipped as [`crate::grad::clip_grad_norm`] clips
@@ -189,13 +166,13 @@ impl FusedMlp {
         for layer in 0..3 {
             let tensors = [
                 (
-                    &mut self.params[layer].weight,
+                    &mut self.net.layers[layer].weight,
                     &self.grads[layer].weight,
                     &mut self.first_moment[layer].weight,
                     &mut self.second_moment[layer].weight,
                 ),
                 (
-                    &mut self.params[layer].bias,
+                    &mut self.net.layers[layer].bias,
                     &self.grads[layer].bias,
                     &mut self.first_moment[layer].bias,
                     &mut self.second_moment[layer].bias,

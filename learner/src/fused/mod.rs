@@ -10,18 +10,18 @@
 //! (or a run of BC steps) and back at the end, so everything else (weights bytes,
 //! checkpoints, the candle path for IMPALA and GPUs) sees ordinary candle vars.
 
-mod dense;
 mod loss;
 mod mlp;
 
 pub(crate) use loss::{PpoRowStats, PpoRows};
 
 use headstart_policy::ParamGroup;
+use headstart_policy::host_mlp::Activations;
 
 use crate::adam::Adam;
 use crate::config::PpoConfig;
 use crate::error::LearnerError;
-use mlp::{Activations, FusedMlp};
+use mlp::FusedMlp;
 
 /// The actor and critic MLPs of one learner, with the buffers one minibatch needs.
 pub(crate) struct FusedMlps {
@@ -113,9 +113,9 @@ impl FusedMlps {
             &mut self.d_values,
         );
         self.actor
-            .backward(&self.x, batch, &mut self.actor_act, &self.d_logits);
+            .backward(&self.x, batch, &self.actor_act, &self.d_logits);
         self.critic
-            .backward(&self.x, batch, &mut self.critic_act, &self.d_values);
+            .backward(&self.x, batch, &self.critic_act, &self.d_values);
         stats
     }
 
@@ -135,7 +135,7 @@ impl FusedMlps {
         self.actor.forward(&self.x, batch, &mut self.actor_act);
         let loss = loss::bc_output_gradients(actions, &self.actor_act.out, &mut self.d_logits);
         self.actor
-            .backward(&self.x, batch, &mut self.actor_act, &self.d_logits);
+            .backward(&self.x, batch, &self.actor_act, &self.d_logits);
         loss
     }
 

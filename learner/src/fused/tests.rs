@@ -219,7 +219,9 @@ fn clipping_and_adam_match_the_candle_optimiser() {
             adam.step(&store).unwrap();
         }
     }
-    let candle_state: Vec<(String, Vec<f32>, Vec<f32>, Vec<f32>)> = c
+    // (name, parameter, first moment, second moment) after the candle steps.
+    type State = (String, Vec<f32>, Vec<f32>, Vec<f32>);
+    let candle_state: Vec<State> = c
         .optims
         .iter()
         .flat_map(|(_, adam)| {

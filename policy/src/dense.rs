@@ -1,11 +1,13 @@
 //! Dense layers on plain f32 slices: forward `y = x W^T + b` and its backward, every product
-//! one single-threaded call of the `gemm` crate (the kernel candle's CPU matmul uses).
+//! one single-threaded call of the `gemm` crate (the kernel candle's CPU matmul uses). The
+//! actors' MiniGrid inference ([`crate::host_mlp`]) and the learner's fused training path
+//! run on these, without candle's per-op allocations.
 
 use gemm::{Parallelism, gemm};
 
 /// A read-only matrix view: element `(r, c)` sits at `data[r * row_stride + c * col_stride]`.
 #[derive(Clone, Copy)]
-pub(crate) struct Mat<'a> {
+pub struct Mat<'a> {
     data: &'a [f32],
     rows: usize,
     cols: usize,
@@ -15,7 +17,7 @@ pub(crate) struct Mat<'a> {
 
 impl<'a> Mat<'a> {
     /// A row-major `rows x cols` matrix.
-    pub(crate) fn row_major(data: &'a [f32], rows: usize, cols: usize) -> Self {
+    pub fn row_major(data: &'a [f32], rows: usize, cols: usize) -> Self {
         assert_eq!(data.len(), rows * cols, "matrix of {rows}x{cols}");
         Self {
             data,
@@ -27,7 +29,7 @@ impl<'a> Mat<'a> {
     }
 
     /// The transpose (no copy: the strides swap).
-    pub(crate) fn t(self) -> Self {
+    pub fn t(self) -> Self {
         Self {
             rows: self.cols,
             cols: self.rows,
@@ -39,7 +41,7 @@ impl<'a> Mat<'a> {
 }
 
 /// `dst = a b`, or `dst += a b` when `accumulate`; `dst` is row-major `a.rows x b.cols`.
-pub(crate) fn matmul(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
+pub fn matmul(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
     assert_eq!(a.cols, b.rows, "inner dimensions");
     assert_eq!(dst.len(), a.rows * b.cols, "destination size");
     if dst.is_empty() {
@@ -84,38 +86,38 @@ pub(crate) fn matmul(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
 /// A weight matrix `[outputs, inputs]` (PyTorch's and candle's Linear layout) and a bias
 /// `[outputs]`; the same shape holds parameters, gradients and Adam moments.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) struct Dense {
-    pub(crate) weight: Vec<f32>,
-    pub(crate) bias: Vec<f32>,
+pub struct Dense {
+    pub weight: Vec<f32>,
+    pub bias: Vec<f32>,
 }
 
 impl Dense {
     /// No values yet (filled tensor by tensor).
-    pub(crate) fn empty() -> Self {
+    pub fn empty() -> Self {
         Self {
             weight: Vec::new(),
             bias: Vec::new(),
         }
     }
 
-    pub(crate) fn zeros(inputs: usize, outputs: usize) -> Self {
+    pub fn zeros(inputs: usize, outputs: usize) -> Self {
         Self {
             weight: vec![0.0; outputs * inputs],
             bias: vec![0.0; outputs],
         }
     }
 
-    pub(crate) fn outputs(&self) -> usize {
+    pub fn outputs(&self) -> usize {
         self.bias.len()
     }
 
-    pub(crate) fn inputs(&self) -> usize {
+    pub fn inputs(&self) -> usize {
         self.weight.len() / self.bias.len()
     }
 
     /// `y[B, out] = x[B, in] W^T + b`: every row of `y` starts as the bias, then the product
     /// is accumulated onto it.
-    pub(crate) fn forward(&self, x: &[f32], batch: usize, y: &mut [f32]) {
+    pub fn forward(&self, x: &[f32], batch: usize, y: &mut [f32]) {
         let (inputs, outputs) = (self.inputs(), self.outputs());
         for row in y.chunks_exact_mut(outputs) {
             row.copy_from_slice(&self.bias);
@@ -126,7 +128,7 @@ impl Dense {
 
     /// From `dy = dL/dy [B, out]`: `grad.weight = dy^T x`, `grad.bias = sum over rows of dy`
     /// (both overwritten), and `dx = dy W` when asked for (the first layer's input needs none).
-    pub(crate) fn backward(
+    pub fn backward(
         &self,
         x: &[f32],
         dy: &[f32],
@@ -156,22 +158,6 @@ impl Dense {
                 false,
             );
         }
-    }
-}
-
-/// Which tensor of a layer a candle parameter name ends in.
-pub(crate) fn layer_part(name: &str) -> Option<(usize, bool)> {
-    let (layer, part) = name.rsplit_once('.')?;
-    let index = match layer.rsplit_once('.').map_or(layer, |(_, l)| l) {
-        "fc1" => 0,
-        "fc2" => 1,
-        "head" => 2,
-        _ => return None,
-    };
-    match part {
-        "weight" => Some((index, true)),
-        "bias" => Some((index, false)),
-        _ => None,
     }
 }
 
@@ -217,12 +203,5 @@ mod tests {
         for (g, w) in got_t.iter().zip(&want) {
             assert!((g - (w + 1.0)).abs() < 1e-5, "accumulates onto dst");
         }
-    }
-
-    #[test]
-    fn layer_parts_come_from_candle_names() {
-        assert_eq!(layer_part("actor.fc1.weight"), Some((0, true)));
-        assert_eq!(layer_part("critic.head.bias"), Some((2, false)));
-        assert_eq!(layer_part("trunk.conv.weight"), None);
     }
 }
