@@ -245,11 +245,15 @@ fn a_killed_buffer_server_restarts_with_its_demos_and_the_run_goes_on() {
         demos_before["demos_rows"].as_u64().unwrap() > 0,
         "{demos_before}"
     );
+    let served_before_kill = row(&before)["published"].as_u64().unwrap();
     kill9(server["pid"].as_u64().unwrap() as u32);
-    // The restarted server's `spawned` line and the learner's `republished` line come from
-    // two processes, in either order.
-    let (mut respawned, mut republished) = (None, None);
-    while respawned.is_none() || republished.is_none() {
+    // The restarted server holds no weights. The learner serves them again in one of two
+    // ways: it finds the server without its version and republishes it (`republished`),
+    // or the kill fell while it was publishing its next version, which then went to the
+    // new server (the next `update` rows). The restarted server's `spawned` line comes from
+    // another process, in either order.
+    let (mut respawned, mut served_again) = (None, None);
+    while respawned.is_none() || served_again.is_none() {
         let event = train
             .next()
             .expect("train exited before the server came back");
@@ -259,12 +263,16 @@ fn a_killed_buffer_server_restarts_with_its_demos_and_the_run_goes_on() {
                 assert_eq!(event["grpc"], grpc.as_str(), "same port");
                 respawned = Some(event);
             }
-            Some("republished") => republished = Some(event),
-            Some("update") => before = event,
+            Some("republished") => served_again = event["version"].as_u64(),
+            Some("update") => {
+                if respawned.is_some() {
+                    served_again = served_again.or(row(&event)["published"].as_u64());
+                }
+                before = event;
+            }
             _ => {}
         }
     }
-    let republished = republished.unwrap();
     // The demos table comes back from the data dir (the offline demos were durable before
     // SubmitDemos answered; online episodes go through the same write-ahead log). Ranking
     // may have replaced episodes since `demos_before`, so the sizes need not match, but a
@@ -275,10 +283,12 @@ fn a_killed_buffer_server_restarts_with_its_demos_and_the_run_goes_on() {
         rows(&demos_after) > 0 && rows(&demos_after) >= rows(&demos_before) / 2,
         "{demos_after} after {demos_before}"
     );
-    // The learner republishes above what the old server served; training continues.
+    // Versions go on above what the old server served; training continues, and the new
+    // server serves the learner's latest version (checked below).
+    let served_again = served_again.unwrap();
     assert!(
-        republished["version"].as_u64() > row(&before)["published"].as_u64(),
-        "{republished} after {before}"
+        served_again > served_before_kill,
+        "served {served_again} after the restart, {served_before_kill} before"
     );
     let mut last = before;
     for _ in 0..3 {

@@ -606,6 +606,10 @@ async fn rollouts(
         if let Err(ended) = delivered {
             return ended;
         }
+        tracing::debug!(
+            rollouts = state.report.rollouts,
+            "delivered and acknowledged"
+        );
         if state.report.rollouts > rollouts_before
             && limits
                 .max_rollouts
@@ -638,6 +642,11 @@ async fn rollouts(
         .await?;
         state.worker = Some(worker);
         let collected = collected?;
+        tracing::debug!(
+            version = collected.chunk.policy_version,
+            episodes = collected.episodes.len(),
+            "rollout collected"
+        );
         state.last_version = Some(collected.chunk.policy_version);
         let episodes = (!collected.episodes.is_empty()).then(|| EpisodeBatch {
             episodes: collected.episodes,

@@ -662,6 +662,7 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
         if served.is_none() {
             break;
         }
+        tracing::debug!(version = run.version, "weights served");
         let request = NextRolloutRequest {
             version: run.version,
             steps: args.steps_per_update as u32,
@@ -688,6 +689,7 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
             continue;
         }
         let rollout_wait = waiting_since.elapsed();
+        tracing::debug!(version = run.version, "rollout batch received");
         let ppo_since = std::time::Instant::now();
         let rollout = rollout_from_batch(&batch, config.spec.obs_len())?;
         let first_bc_step = learner.counters().bc_steps;

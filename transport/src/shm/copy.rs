@@ -7,12 +7,16 @@
 //! `memcpy` against 12-16 GB/s with non-temporal (streaming) stores, which write whole lines
 //! without fetching them; the subscriber's copy out ran at the same speed either way.
 //! In the transport itself the publisher's copy was over half of all CPU time at 64 KiB.
-//! Small pieces keep the cached copy: the subscriber finds them in the shared cache.
+//! On a 2-core Intel Xeon VM the balance is different: there the subscriber's copy out
+//! pays for lines that streaming stores pushed to memory, and 64 KiB messages ran at
+//! 4.4-6.9 GB/s streamed against 7.7-8.9 GB/s with plain copies (alternating binaries).
+//! So only full 128 KiB chunks (messages over 96 KiB) stream; smaller pieces keep the
+//! cached copy, which the subscriber finds in the shared cache.
 
 use std::mem::MaybeUninit;
 
 /// Pieces from this size on are written with streaming stores.
-const STREAM_MIN_BYTES: usize = 8 * 1024;
+const STREAM_MIN_BYTES: usize = 96 * 1024;
 
 /// Fills `dst` (exactly `src.len()` long) with `src`.
 pub fn to_shared(dst: &mut [MaybeUninit<u8>], src: &[u8]) {
