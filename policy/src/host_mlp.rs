@@ -75,6 +75,13 @@ impl HostMlp {
         self.layers[2].outputs()
     }
 
+    /// The outputs `[B, out]` of `x [B, in]` (inference: the activations are dropped).
+    pub fn run(&self, x: &[f32], batch: usize) -> Vec<f32> {
+        let mut act = Activations::default();
+        self.forward(x, batch, &mut act);
+        act.out
+    }
+
     /// Forward pass of `x [B, in]` into `act` (resized to the batch).
     pub fn forward(&self, x: &[f32], batch: usize, act: &mut Activations) {
         let [fc1, fc2, head] = &self.layers;
@@ -89,10 +96,9 @@ impl HostMlp {
     }
 }
 
-/// The raw observation codes of a u8 batch as f32 (MiniGrid: no scaling, as the paper).
-pub fn obs_to_f32(obs: &[u8], x: &mut Vec<f32>) {
-    x.clear();
-    x.extend(obs.iter().map(|&b| f32::from(b)));
+/// The raw observation codes of a u8 batch as f32 (no scaling, no one-hot, as the paper).
+pub fn obs_to_f32(obs: &[u8]) -> Vec<f32> {
+    obs.iter().map(|&b| f32::from(b)).collect()
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use candle_core::{D, DType, Device, Tensor};
 
 use crate::error::PolicyError;
-use crate::host_mlp::{Activations, HostMlp, obs_to_f32};
+use crate::host_mlp::{HostMlp, obs_to_f32};
 use crate::impala::Impala;
 use crate::mlp::Mlp;
 use crate::params::check_tensors;
@@ -111,7 +111,7 @@ impl Network {
     pub fn obs_tensor(&self, obs: &[u8]) -> Result<Tensor, PolicyError> {
         let obs_len = self.spec.obs_len();
         let batch = self.batch_of(obs)?;
-        let values: Vec<f32> = obs.iter().map(|&b| f32::from(b)).collect();
+        let values = obs_to_f32(obs);
         let t = match &self.spec {
             ModelSpec::MinigridMlp { .. } => {
                 Tensor::from_vec(values, (batch, obs_len), &self.device)?
@@ -146,12 +146,8 @@ impl Network {
             return Ok((out.logits.flatten_all()?.to_vec1()?, out.values.to_vec1()?));
         };
         let batch = self.batch_of(obs)?;
-        let mut x = Vec::new();
-        obs_to_f32(obs, &mut x);
-        let (mut actor, mut critic) = (Activations::default(), Activations::default());
-        host.actor.forward(&x, batch, &mut actor);
-        host.critic.forward(&x, batch, &mut critic);
-        Ok((actor.out, critic.out))
+        let x = obs_to_f32(obs);
+        Ok((host.actor.run(&x, batch), host.critic.run(&x, batch)))
     }
 
     /// V(s) of every observation in the slot-major u8 batch `obs` (the critic only, where
@@ -161,11 +157,7 @@ impl Network {
             return Ok(self.forward(&self.obs_tensor(obs)?)?.values.to_vec1()?);
         };
         let batch = self.batch_of(obs)?;
-        let mut x = Vec::new();
-        obs_to_f32(obs, &mut x);
-        let mut critic = Activations::default();
-        host.critic.forward(&x, batch, &mut critic);
-        Ok(critic.out)
+        Ok(host.critic.run(&obs_to_f32(obs), batch))
     }
 
     /// Logits and values for an f32 observation tensor made by [`Network::obs_tensor`]

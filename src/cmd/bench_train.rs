@@ -338,22 +338,7 @@ fn run_ours(
         .args(overrides)
         .args(["--target-return", "1e9", "--run-dir"])
         .arg(&run_dir);
-    eprintln!("[bench train] {name}: {command:?}");
-    let started = Instant::now();
-    let stderr_log = std::fs::File::create(args.out.join(format!("{name}.stderr.log")))?;
-    let output = command
-        .stdin(Stdio::null())
-        .stderr(stderr_log)
-        .output()
-        .with_context(|| format!("running {}", exe.display()))?;
-    let command_s = started.elapsed().as_secs_f64();
-    if !output.status.success() {
-        anyhow::bail!(
-            "{name}: `headstart train` failed ({}); see {}",
-            output.status,
-            args.out.join(format!("{name}.stderr.log")).display()
-        );
-    }
+    let (output, command_s) = run_logged(command, args, name, "`headstart train`")?;
     let stopped = last_json_line(&output.stdout, "event", "stopped")
         .with_context(|| format!("{name}: `headstart train` printed no `stopped` line"))?;
     let series = read_series(&run_dir.join("metrics.jsonl"))?;
@@ -369,6 +354,35 @@ fn run_ours(
         }),
     );
     Ok(RunRow { row, run_dir })
+}
+
+/// Runs one benchmark process to completion, its stderr in `--out/<name>.stderr.log`;
+/// returns its output and wall time in seconds, or an error naming `what` and the log.
+fn run_logged(
+    mut command: Command,
+    args: &TrainBenchArgs,
+    name: &str,
+    what: &str,
+) -> anyhow::Result<(std::process::Output, f64)> {
+    eprintln!("[bench train] {name}: {command:?}");
+    let log = args.out.join(format!("{name}.stderr.log"));
+    let stderr_log =
+        std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+    let started = Instant::now();
+    let output = command
+        .stdin(Stdio::null())
+        .stderr(stderr_log)
+        .output()
+        .with_context(|| format!("running {:?}", command.get_program()))?;
+    let command_s = started.elapsed().as_secs_f64();
+    if !output.status.success() {
+        anyhow::bail!(
+            "{name}: {what} failed ({}); see {}",
+            output.status,
+            log.display()
+        );
+    }
+    Ok((output, command_s))
 }
 
 /// `python benches/train_torch.py --task T --frames N ...`, torch on one thread.
@@ -390,23 +404,8 @@ fn run_torch(
         .args(extra)
         .env("OMP_NUM_THREADS", "1")
         .env("MKL_NUM_THREADS", "1");
-    eprintln!("[bench train] {name}: {command:?}");
-    let started = Instant::now();
-    let stderr_log = std::fs::File::create(args.out.join(format!("{name}.stderr.log")))?;
-    let output = command
-        .stdin(Stdio::null())
-        .stderr(stderr_log)
-        .output()
-        .with_context(|| format!("running {}", args.torch_python.display()))?;
-    let command_s = started.elapsed().as_secs_f64();
-    if !output.status.success() {
-        anyhow::bail!(
-            "{name}: {} failed ({}); see {}",
-            args.torch_script.display(),
-            output.status,
-            args.out.join(format!("{name}.stderr.log")).display()
-        );
-    }
+    let what = args.torch_script.display().to_string();
+    let (output, command_s) = run_logged(command, args, name, &what)?;
     let summary = last_json_line(&output.stdout, "bench", "train")
         .with_context(|| format!("{name}: the torch loop printed no summary line"))?;
     let series = read_series(&run_dir.join("metrics.jsonl"))?;
