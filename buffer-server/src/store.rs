@@ -53,6 +53,13 @@ impl Writer {
         self.next_seq += 1;
         Ok(())
     }
+
+    /// Appends one record under the next sequence number, durable with the next [`Self::log`].
+    fn log_unsynced(&mut self, kind: RecordKind, payload: &[u8]) -> Result<(), PersistError> {
+        self.wal.append_unsynced(kind, self.next_seq, payload)?;
+        self.next_seq += 1;
+        Ok(())
+    }
 }
 
 /// Moves the staged episodes of versions `..= version` into `table`: one insertion per
@@ -285,7 +292,11 @@ impl DemoStore {
         if !writer.staged.iter().any(|e| e.policy_version <= version) {
             return Ok(InsertOutcome::default());
         }
-        writer.log(RecordKind::Commit, &version.to_le_bytes())?;
+        // Not fsynced: the commit is on the learner's critical path (NextRollout answers
+        // after it), and losing it in a crash loses nothing acknowledged. The episodes it
+        // commits are durable as staged records, a restart replays them as staged, and the
+        // next commit applies them in the same canonical per-version order.
+        writer.log_unsynced(RecordKind::Commit, &version.to_le_bytes())?;
         let outcome = apply_commit(
             &mut writer.staged,
             version,

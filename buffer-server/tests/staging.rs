@@ -86,3 +86,51 @@ fn staged_episodes_commit_in_canonical_order_and_survive_restarts() {
     assert_eq!(store.stats().episodes, 5);
     assert_eq!(store.staged_episodes(), 0);
 }
+
+/// The commit record is not fsynced (it is on the learner's critical path). A crash that
+/// loses it loses nothing acknowledged: the episodes come back staged, and the next commit
+/// puts them into the table exactly where the lost one would have.
+#[test]
+fn a_commit_lost_in_a_crash_leaves_its_episodes_staged_for_the_next() {
+    let version0 = vec![
+        online(3, &[1, 2, 3], 0.0, 0, 0),
+        online(1, &[4, 5], 1.0, 0, 1),
+    ];
+    let version1 = vec![online(2, &[6], 0.5, 1, 0)];
+    // Without a crash.
+    let reference = tempfile::tempdir().unwrap();
+    let store = open(reference.path());
+    store.stage(version0.clone()).unwrap();
+    store.commit_through(0).unwrap();
+    store.stage(version1.clone()).unwrap();
+    store.commit_through(1).unwrap();
+    let want = content(&store);
+
+    let dir = tempfile::tempdir().unwrap();
+    let wal = dir
+        .path()
+        .join(headstart_buffer_server::persist::wal::FILE_NAME);
+    let store = open(dir.path());
+    store.stage(version0).unwrap();
+    let before_commit = std::fs::metadata(&wal).unwrap().len();
+    store.commit_through(0).unwrap();
+    assert!(std::fs::metadata(&wal).unwrap().len() > before_commit);
+    drop(store);
+    // The crash: the commit, the last record written, never reached the disk.
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&wal)
+        .unwrap()
+        .set_len(before_commit)
+        .unwrap();
+    let store = open(dir.path());
+    assert_eq!(store.stats().episodes, 0);
+    assert_eq!(
+        store.staged_episodes(),
+        2,
+        "the acknowledged episodes are back, staged"
+    );
+    store.stage(version1).unwrap();
+    store.commit_through(1).unwrap();
+    assert_eq!(content(&store), want);
+}

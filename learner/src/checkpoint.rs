@@ -186,6 +186,14 @@ impl Learner {
 
 /// Writes `bytes` to `path` atomically: a temp file beside it, fsync, rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnerError> {
+    write_replacing(path, bytes, true)
+}
+
+/// Writes `bytes` to `path` through a temp file beside it and a rename, so a reader sees
+/// the old file or the new one, never part of one; with `fsync` the new file's data is on
+/// disk before the rename. Without it the write survives a crash of this process (the data
+/// is in the kernel's page cache), and an OS crash can leave the previous file.
+pub fn write_replacing(path: &Path, bytes: &[u8], fsync: bool) -> Result<(), LearnerError> {
     let io = |source| LearnerError::Io {
         path: path.display().to_string(),
         source,
@@ -193,7 +201,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnerError> {
     let tmp = path.with_extension("tmp");
     let mut f = std::fs::File::create(&tmp).map_err(io)?;
     f.write_all(bytes).map_err(io)?;
-    f.sync_all().map_err(io)?;
+    if fsync {
+        f.sync_all().map_err(io)?;
+    }
     std::fs::rename(&tmp, path).map_err(io)
 }
 

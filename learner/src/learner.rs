@@ -213,41 +213,50 @@ impl Learner {
         } else {
             UpdatePath::Candle(self.candle_batch(rollout, &returns)?)
         };
-        let mut sums = PpoStats::default();
-        let mut count = 0usize;
+        // Every epoch's minibatches up front: a fresh shuffle of the batch per epoch from
+        // the seeded RNG, advantages normalised per minibatch.
+        let mut minibatches: Vec<(Vec<u32>, Vec<f32>)> =
+            Vec::with_capacity(cfg.epochs * cfg.minibatches);
         let mut order: Vec<u32> = (0..batch as u32).collect();
         for _epoch in 0..cfg.epochs {
-            // A fresh shuffle of the batch every epoch, from the seeded RNG.
             order.shuffle(&mut self.rng);
             for chunk in order.chunks(mb_size) {
-                // Advantage normalisation per minibatch.
                 let adv: Vec<f32> = chunk.iter().map(|&i| advantages[i as usize]).collect();
-                let adv = normalize_advantages(&adv);
-                let (loss, norms) = match &mut path {
-                    UpdatePath::Fused(fused) => fused.ppo_minibatch(
-                        &PpoRows {
-                            obs: &rollout.obs,
-                            indices: chunk,
-                            actions: &rollout.actions,
-                            old_log_probs: &rollout.log_probs,
-                            old_values: &rollout.values,
-                            returns: &returns,
-                            advantages: &adv,
-                        },
-                        &cfg,
-                    ),
-                    UpdatePath::Candle(all) => self.candle_minibatch(all, chunk, adv, &cfg)?,
-                };
-                sums.grad_norms[0] += norms[0];
-                sums.grad_norms[1] += norms[1];
-                sums.policy_loss += loss.policy_loss as f64;
-                sums.value_loss += loss.value_loss as f64;
-                sums.entropy += loss.entropy as f64;
-                sums.approx_kl += loss.approx_kl as f64;
-                sums.clipfrac += loss.clipfrac as f64;
-                count += 1;
+                minibatches.push((chunk.to_vec(), normalize_advantages(&adv)));
             }
         }
+        let steps: Vec<(PpoRowStats, [f64; 2])> = match &mut path {
+            UpdatePath::Fused(fused) => {
+                let rows: Vec<PpoRows> = minibatches
+                    .iter()
+                    .map(|(indices, adv)| PpoRows {
+                        obs: &rollout.obs,
+                        indices,
+                        actions: &rollout.actions,
+                        old_log_probs: &rollout.log_probs,
+                        old_values: &rollout.values,
+                        returns: &returns,
+                        advantages: adv,
+                    })
+                    .collect();
+                fused.ppo_minibatches(&rows, &cfg)?
+            }
+            UpdatePath::Candle(all) => minibatches
+                .into_iter()
+                .map(|(indices, adv)| self.candle_minibatch(all, &indices, adv, &cfg))
+                .collect::<Result<_, _>>()?,
+        };
+        let mut sums = PpoStats::default();
+        for (loss, norms) in &steps {
+            sums.grad_norms[0] += norms[0];
+            sums.grad_norms[1] += norms[1];
+            sums.policy_loss += loss.policy_loss as f64;
+            sums.value_loss += loss.value_loss as f64;
+            sums.entropy += loss.entropy as f64;
+            sums.approx_kl += loss.approx_kl as f64;
+            sums.clipfrac += loss.clipfrac as f64;
+        }
+        let count = steps.len();
         if let UpdatePath::Fused(fused) = &path {
             fused.store(&mut self.optims)?;
         }

@@ -30,7 +30,7 @@ use clap::Args;
 use headstart_actor::client::{Client, connect};
 use headstart_envs::minigrid::Task;
 use headstart_envs::procgen::Game;
-use headstart_learner::checkpoint::{read_checkpoint, truncate_metrics, write_atomic};
+use headstart_learner::checkpoint::{read_checkpoint, truncate_metrics, write_replacing};
 use headstart_learner::{BcConfig, DemoBatch, Learner, LearnerConfig, LearnerError, PpoConfig};
 use headstart_policy::ModelSpec;
 use headstart_proto::v1::{
@@ -411,9 +411,19 @@ async fn bc_phase(
 }
 
 /// Where the learner's state goes: `<run-dir>/checkpoints/latest.safetensors`.
+///
+/// A checkpoint is written after every update (before its version is published), and
+/// fsynced when the last fsynced one is [`CHECKPOINT_FSYNC_EVERY`] old, and at the end: an
+/// fsync per update cost 1-3 ms of the learner's ~35 ms O1Dlhb update, on its critical
+/// path. Every checkpoint survives a crash of the learner process (the kernel holds what
+/// was written); an OS crash or power loss rolls back at most that long.
 struct Checkpoints {
     path: PathBuf,
+    last_fsync: std::cell::Cell<Option<Instant>>,
 }
+
+/// How old the last fsynced checkpoint may get.
+const CHECKPOINT_FSYNC_EVERY: std::time::Duration = std::time::Duration::from_secs(10);
 
 /// What the service learner keeps beside the learner crate's state in a checkpoint.
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -426,15 +436,38 @@ struct Saved {
 }
 
 impl Checkpoints {
-    fn save(&self, learner: &Learner, version: u64, wall_s: f64) -> anyhow::Result<()> {
+    fn new(path: PathBuf) -> Self {
+        Self {
+            path,
+            last_fsync: std::cell::Cell::new(None),
+        }
+    }
+
+    /// Writes the checkpoint; `fsync` forces it to disk now (else it is when due).
+    fn save(
+        &self,
+        learner: &Learner,
+        version: u64,
+        wall_s: f64,
+        fsync: bool,
+    ) -> anyhow::Result<()> {
         let saved = Saved {
             role: "learner".into(),
             version,
             wall_s,
         };
         let bytes = learner.checkpoint_bytes(&serde_json::to_value(saved)?)?;
-        write_atomic(&self.path, &bytes)
-            .with_context(|| format!("writing checkpoint {}", self.path.display()))
+        let fsync = fsync
+            || self
+                .last_fsync
+                .get()
+                .is_none_or(|at| at.elapsed() >= CHECKPOINT_FSYNC_EVERY);
+        write_replacing(&self.path, &bytes, fsync)
+            .with_context(|| format!("writing checkpoint {}", self.path.display()))?;
+        if fsync {
+            self.last_fsync.set(Some(Instant::now()));
+        }
+        Ok(())
     }
 
     /// The checkpoint's learner and what was saved with it; a checkpoint of other arguments
@@ -489,9 +522,19 @@ impl Run {
         self.wall_before + self.started.elapsed().as_secs_f64()
     }
 
+    /// The checkpoint after an update (fsynced when due).
     fn checkpoint(&self, learner: &Learner) -> anyhow::Result<()> {
+        self.save(learner, false)
+    }
+
+    /// The checkpoint a stop leaves behind, on disk.
+    fn final_checkpoint(&self, learner: &Learner) -> anyhow::Result<()> {
+        self.save(learner, true)
+    }
+
+    fn save(&self, learner: &Learner, fsync: bool) -> anyhow::Result<()> {
         match &self.checkpoints {
-            Some(c) => c.save(learner, self.version, self.wall_s()),
+            Some(c) => c.save(learner, self.version, self.wall_s(), fsync),
             None => Ok(()),
         }
     }
@@ -559,9 +602,7 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
             let folder = dir.join("checkpoints");
             std::fs::create_dir_all(&folder)
                 .with_context(|| format!("creating {}", folder.display()))?;
-            Some(Checkpoints {
-                path: folder.join("latest.safetensors"),
-            })
+            Some(Checkpoints::new(folder.join("latest.safetensors")))
         }
         None => None,
     };
@@ -647,6 +688,8 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
         return Ok(());
     };
     print(&json!({"event": "published", "version": version, "weights_sha256": sha256}));
+    // The version the server last acknowledged publishing, until the loop checks it.
+    let mut confirmed = Some(version);
     loop {
         let counters = learner.counters();
         if args.updates.is_some_and(|n| counters.updates >= n) || counters.frames >= args.max_frames
@@ -655,12 +698,17 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
         }
         // Where an update's wall time goes, reported per row (`phase_ms`).
         let waiting_since = std::time::Instant::now();
-        let served = tokio::select! {
-            served = ensure_served(&mut link, &learner, &mut run) => served?,
-            _ = shutdown.cancelled() => break,
-        };
-        if served.is_none() {
-            break;
+        // Right after the server acknowledged publishing this version, it serves it: the
+        // check (a Stats call) is for every other way into this point (a first or a lost
+        // publish, a reconnect, a rollout timeout).
+        if confirmed.take() != Some(run.version) {
+            let served = tokio::select! {
+                served = ensure_served(&mut link, &learner, &mut run) => served?,
+                _ = shutdown.cancelled() => break,
+            };
+            if served.is_none() {
+                break;
+            }
         }
         tracing::debug!(version = run.version, "weights served");
         let request = NextRolloutRequest {
@@ -699,18 +747,24 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
         });
         // This update's BC rows depend only on the BC steps' seeds and on the demos table as
         // this version's commit left it (done before NextRollout answered), not on the PPO
-        // result: they are fetched while PPO runs.
+        // result: they are fetched while PPO runs, and so are the server's stats for this
+        // update's row (in sync mode nothing reaches the server until the next version).
         let prefetch = async {
-            if args.bc_batches == 0 {
-                return Ok(None);
-            }
-            fetch_demos(&mut link, &config, first_bc_step, args.bc_batches).await
+            let demos = if args.bc_batches == 0 {
+                None
+            } else {
+                fetch_demos(&mut link, &config, first_bc_step, args.bc_batches).await?
+            };
+            anyhow::Ok((demos, link.stats().await?))
         };
-        let (ppo, demos) = tokio::join!(ppo, prefetch);
+        let (ppo, prefetched) = tokio::join!(ppo, prefetch);
         let (back, stats) = ppo?;
         learner = back;
         let stats = stats?;
-        let demos = demos?;
+        let (demos, server) = prefetched?;
+        let Some(server) = server else {
+            return Ok(());
+        };
         let ppo_time = ppo_since.elapsed();
         let bc_since = std::time::Instant::now();
         let (back, bc_loss) = match demos {
@@ -727,9 +781,6 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
         };
         learner = back;
         let bc_time = bc_since.elapsed();
-        let Some(server) = link.stats().await? else {
-            return Ok(());
-        };
         let trained_on = run.version;
         run.version += 1;
         let blob = Blob::of(&learner, run.version)?;
@@ -769,8 +820,8 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
             "wall_s": run.wall_s(),
             "weights_sha256": &blob.sha256,
             // Waiting for this version's rollouts (actors stepping, transport), the PPO
-            // epochs (the BC rows' SampleDemos run meanwhile), the BC steps; checkpoint and
-            // publish follow.
+            // epochs (the BC rows' SampleDemos and the Stats call run meanwhile), the BC steps;
+            // checkpoint and publish follow.
             "phase_ms": {
                 "rollout_wait": rollout_wait.as_secs_f64() * 1e3,
                 "ppo": ppo_time.as_secs_f64() * 1e3,
@@ -789,16 +840,15 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
             file.flush().context("writing metrics.jsonl")?;
         }
         run.checkpoint(&learner)?;
-        if publish_blob(&mut link, &learner, run.version, blob)
-            .await?
-            .is_none()
-        {
+        let Some((acknowledged, _)) = publish_blob(&mut link, &learner, run.version, blob).await?
+        else {
             return Ok(());
-        }
+        };
+        confirmed = Some(acknowledged);
         print(&row);
     }
     // A stop between updates: the state is the last checkpoint's, with the time trained.
-    run.checkpoint(&learner)?;
+    run.final_checkpoint(&learner)?;
     let counters = learner.counters();
     print(&json!({
         "event": "stopped",

@@ -24,8 +24,9 @@
 //! messages in batches, so a busy stream costs a thread wake-up per batch, not per message.
 //!
 //! Copies (one per side; the consumer may keep a message after its sample is released):
-//! the publisher writes into the loaned chunk with streaming stores (`copy`), the subscriber
-//! copies out into recycled buffers (`pool`).
+//! the publisher writes into the loaned chunk (`copy`: streaming stores for full chunks on
+//! AMD CPUs), the subscriber copies out, or reassembles a chunked message, into recycled
+//! buffers (`pool`).
 
 mod copy;
 mod frames;

@@ -84,8 +84,22 @@ impl Wal {
         ))
     }
 
-    /// Appends one record and fsyncs it.
+    /// Appends one record and fsyncs it (with every record written before it).
     pub fn append(
+        &mut self,
+        kind: RecordKind,
+        seq: u64,
+        payload: &[u8],
+    ) -> Result<(), PersistError> {
+        self.append_unsynced(kind, seq, payload)?;
+        self.file.sync_data().map_err(io("sync log", &self.path))
+    }
+
+    /// Appends one record without waiting for the disk: it becomes durable with the next
+    /// [`Self::append`] (an fsync covers everything written before it) or truncation. For
+    /// records whose loss in a crash is harmless: after a crash the log ends at the last
+    /// complete record, a torn tail is dropped (records are only ever appended).
+    pub fn append_unsynced(
         &mut self,
         kind: RecordKind,
         seq: u64,
@@ -107,7 +121,6 @@ impl Wal {
         self.file
             .write_all(&record)
             .map_err(io("append to log", &self.path))?;
-        self.file.sync_data().map_err(io("sync log", &self.path))?;
         self.pending += 1;
         Ok(())
     }

@@ -47,24 +47,43 @@ fn log_softmax_row(z: &[f32], logp: &mut [f32]) {
     }
 }
 
-/// Fills `d_logits [B, A]` and `d_values [B]` with the gradient of
-/// `policy_loss - ent_coef entropy + vf_coef value_loss`; returns the loss terms.
-pub(crate) fn ppo_output_gradients(
+/// The actor's share of a minibatch's loss terms (the critic's is the value loss).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct PolicyTerms {
+    pub(crate) policy_loss: f32,
+    pub(crate) entropy: f32,
+    pub(crate) approx_kl: f32,
+    pub(crate) clipfrac: f32,
+}
+
+impl PpoRowStats {
+    /// The minibatch's terms from the actor's and the critic's halves.
+    pub(crate) fn combine(policy: PolicyTerms, value_loss: f32) -> Self {
+        Self {
+            policy_loss: policy.policy_loss,
+            value_loss,
+            entropy: policy.entropy,
+            approx_kl: policy.approx_kl,
+            clipfrac: policy.clipfrac,
+        }
+    }
+}
+
+/// Fills `d_logits [B, A]` with the gradient of `policy_loss - ent_coef entropy` (the only
+/// terms that reach the actor); returns those terms, KL and clip fraction.
+pub(crate) fn policy_output_gradients(
     rows: &PpoRows,
     cfg: &PpoConfig,
     logits: &[f32],
-    values: &[f32],
     d_logits: &mut Vec<f32>,
-    d_values: &mut Vec<f32>,
-) -> PpoRowStats {
+) -> PolicyTerms {
     let batch = rows.indices.len();
     let num_actions = logits.len() / batch;
     let inv_batch = 1.0 / batch as f32;
-    let (clip, ent_coef, vf_coef) = (cfg.clip as f32, cfg.ent_coef as f32, cfg.vf_coef as f32);
+    let (clip, ent_coef) = (cfg.clip as f32, cfg.ent_coef as f32);
     d_logits.resize(logits.len(), 0.0);
-    d_values.resize(batch, 0.0);
     let mut logp = vec![0f32; num_actions];
-    let (mut policy, mut value, mut entropy, mut kl, mut clipped) = (0f64, 0f64, 0f64, 0f64, 0f64);
+    let (mut policy, mut entropy, mut kl, mut clipped) = (0f64, 0f64, 0f64, 0f64);
     for (row, &index) in rows.indices.iter().enumerate() {
         let i = index as usize;
         let z = &logits[row * num_actions..(row + 1) * num_actions];
@@ -73,7 +92,7 @@ pub(crate) fn ppo_output_gradients(
         let h: f32 = -logp.iter().map(|&l| l.exp() * l).sum::<f32>();
         entropy += h as f64;
 
-        // Policy: probability ratio through the log, clipped surrogate.
+        // Probability ratio through the log, clipped surrogate.
         let action = rows.actions[i] as usize;
         let advantage = rows.advantages[row];
         let log_ratio = logp[action] - rows.old_log_probs[i];
@@ -93,8 +112,32 @@ pub(crate) fn ppo_output_gradients(
             let onehot = if j == action { 1.0 } else { 0.0 };
             *d = d_logp * (onehot - p) + ent_coef * inv_batch * p * (l + h);
         }
+    }
+    let n = batch as f64;
+    PolicyTerms {
+        policy_loss: (policy / n) as f32,
+        entropy: (entropy / n) as f32,
+        approx_kl: (kl / n) as f32,
+        clipfrac: (clipped / n) as f32,
+    }
+}
 
-        // Value: elementwise-clipped squared error.
+/// Fills `d_values [B]` with the gradient of `vf_coef value_loss` (the only term that
+/// reaches the critic); returns the value loss.
+pub(crate) fn value_output_gradients(
+    rows: &PpoRows,
+    cfg: &PpoConfig,
+    values: &[f32],
+    d_values: &mut Vec<f32>,
+) -> f32 {
+    let batch = rows.indices.len();
+    let inv_batch = 1.0 / batch as f32;
+    let (clip, vf_coef) = (cfg.clip as f32, cfg.vf_coef as f32);
+    d_values.resize(batch, 0.0);
+    let mut value = 0f64;
+    for (row, &index) in rows.indices.iter().enumerate() {
+        let i = index as usize;
+        // Elementwise-clipped squared error.
         let (v, ret, old) = (values[row], rows.returns[i], rows.old_values[i]);
         let err_unclipped = (v - ret) * (v - ret);
         let v_clipped = old + (v - old).clamp(-clip, clip);
@@ -106,14 +149,7 @@ pub(crate) fn ppo_output_gradients(
             0.0
         };
     }
-    let n = batch as f64;
-    PpoRowStats {
-        policy_loss: (policy / n) as f32,
-        value_loss: (0.5 * value / n) as f32,
-        entropy: (entropy / n) as f32,
-        approx_kl: (kl / n) as f32,
-        clipfrac: (clipped / n) as f32,
-    }
+    (0.5 * value / batch as f64) as f32
 }
 
 /// Fills `d_logits [B, A]` with the gradient of `mean(-logp_a)`; returns that loss.

@@ -13,6 +13,7 @@
 mod loss;
 mod mlp;
 
+use loss::PolicyTerms;
 pub(crate) use loss::{PpoRowStats, PpoRows};
 
 use headstart_policy::ParamGroup;
@@ -23,17 +24,92 @@ use crate::config::PpoConfig;
 use crate::error::LearnerError;
 use mlp::FusedMlp;
 
-/// The actor and critic MLPs of one learner, with the buffers one minibatch needs.
-pub(crate) struct FusedMlps {
-    actor: FusedMlp,
-    critic: FusedMlp,
+/// One of the two networks with the buffers its half of a minibatch needs.
+struct Side {
+    net: FusedMlp,
     /// `[B, obs_len]` observations of the minibatch as f32 (the raw codes, as the model takes).
     x: Vec<f32>,
-    actor_act: Activations,
-    critic_act: Activations,
-    /// dL/d logits `[B, num_actions]` and dL/d value `[B, 1]`.
-    d_logits: Vec<f32>,
-    d_values: Vec<f32>,
+    act: Activations,
+    /// dL/d output: logits `[B, num_actions]` (actor) or values `[B, 1]` (critic).
+    d_out: Vec<f32>,
+}
+
+impl Side {
+    fn new(net: FusedMlp) -> Self {
+        Self {
+            net,
+            x: Vec::new(),
+            act: Activations::default(),
+            d_out: Vec::new(),
+        }
+    }
+
+    /// `x` = the rows `indices` of the slot-major u8 batch `obs`, as f32.
+    fn gather_obs(&mut self, obs: &[u8], indices: impl ExactSizeIterator<Item = usize>) {
+        let obs_len = self.net.inputs();
+        self.x.resize(indices.len() * obs_len, 0.0);
+        for (dst, i) in self.x.chunks_exact_mut(obs_len).zip(indices) {
+            for (d, &b) in dst.iter_mut().zip(&obs[i * obs_len..(i + 1) * obs_len]) {
+                *d = f32::from(b);
+            }
+        }
+    }
+
+    /// Forward pass of the minibatch's rows, then `output_gradient` fills `d_out` from the
+    /// outputs, then the backward pass into the gradients; returns what `output_gradient` did.
+    fn gradients<T>(
+        &mut self,
+        obs: &[u8],
+        indices: impl ExactSizeIterator<Item = usize>,
+        output_gradient: impl FnOnce(&[f32], &mut Vec<f32>) -> T,
+    ) -> T {
+        let batch = indices.len();
+        self.gather_obs(obs, indices);
+        self.net.forward(&self.x, batch, &mut self.act);
+        let terms = output_gradient(&self.act.out, &mut self.d_out);
+        self.net.backward(&self.x, batch, &self.act, &self.d_out);
+        terms
+    }
+
+    /// Clips the gradient norm to `max_grad_norm` (`None`: no clipping) and takes one Adam
+    /// step; returns the norm before clipping (0 when not clipped).
+    fn step(&mut self, max_grad_norm: Option<f64>) -> f64 {
+        let norm = max_grad_norm.map_or(0.0, |max| self.net.clip_grad_norm(max));
+        self.net.adam_step();
+        norm
+    }
+
+    /// The actor's half of a PPO minibatch: policy + entropy gradients, clip, Adam.
+    fn policy_minibatch(&mut self, rows: &PpoRows, cfg: &PpoConfig) -> (PolicyTerms, f64) {
+        let terms = self.gradients(
+            rows.obs,
+            rows.indices.iter().map(|&i| i as usize),
+            |logits, d| loss::policy_output_gradients(rows, cfg, logits, d),
+        );
+        (terms, self.step(Some(cfg.max_grad_norm)))
+    }
+
+    /// The critic's half: value gradients, clip, Adam.
+    fn value_minibatch(&mut self, rows: &PpoRows, cfg: &PpoConfig) -> (f32, f64) {
+        let value_loss = self.gradients(
+            rows.obs,
+            rows.indices.iter().map(|&i| i as usize),
+            |values, d| loss::value_output_gradients(rows, cfg, values, d),
+        );
+        (value_loss, self.step(Some(cfg.max_grad_norm)))
+    }
+}
+
+/// The actor and critic MLPs of one learner.
+///
+/// The two share no parameter and no optimiser, and each loss term reaches only one of
+/// them (policy and entropy the actor, value the critic), so a PPO update is two
+/// independent sequences of minibatch steps over the same rows: [`Self::ppo_minibatches`]
+/// runs the critic's on a second thread beside the actor's. Each thread does exactly the
+/// arithmetic one thread would, so the result does not depend on it.
+pub(crate) struct FusedMlps {
+    actor: Side,
+    critic: Side,
 }
 
 impl FusedMlps {
@@ -47,13 +123,8 @@ impl FusedMlps {
                 .ok_or_else(|| LearnerError::config("model", format!("no {g:?} optimiser group")))
         };
         Ok(Self {
-            actor: FusedMlp::load(group(ParamGroup::Actor)?)?,
-            critic: FusedMlp::load(group(ParamGroup::Critic)?)?,
-            x: Vec::new(),
-            actor_act: Activations::default(),
-            critic_act: Activations::default(),
-            d_logits: Vec::new(),
-            d_values: Vec::new(),
+            actor: Side::new(FusedMlp::load(group(ParamGroup::Actor)?)?),
+            critic: Side::new(FusedMlp::load(group(ParamGroup::Critic)?)?),
         })
     }
 
@@ -61,62 +132,70 @@ impl FusedMlps {
     pub(crate) fn store(&self, optims: &mut [(ParamGroup, Adam)]) -> Result<(), LearnerError> {
         for (group, adam) in optims.iter_mut() {
             match group {
-                ParamGroup::Actor => self.actor.store(adam)?,
-                ParamGroup::Critic => self.critic.store(adam)?,
+                ParamGroup::Actor => self.actor.net.store(adam)?,
+                ParamGroup::Critic => self.critic.net.store(adam)?,
                 ParamGroup::Shared => {}
             }
         }
         Ok(())
     }
 
-    /// `x` = the rows `indices` of the slot-major u8 batch `obs`, as f32.
-    fn gather_obs(&mut self, obs: &[u8], indices: impl ExactSizeIterator<Item = usize>) {
-        let obs_len = self.actor.inputs();
-        self.x.resize(indices.len() * obs_len, 0.0);
-        for (dst, i) in self.x.chunks_exact_mut(obs_len).zip(indices) {
-            for (d, &b) in dst.iter_mut().zip(&obs[i * obs_len..(i + 1) * obs_len]) {
-                *d = f32::from(b);
-            }
-        }
-    }
-
-    /// One PPO minibatch: [`Self::ppo_gradients`], then per group: clip the gradient norm
-    /// to `max_grad_norm` and take one Adam step. Returns the minibatch's loss terms and the
-    /// two pre-clipping grad norms (actor, critic).
-    pub(crate) fn ppo_minibatch(
+    /// PPO minibatch steps in order, per minibatch: forward, loss gradients and backward
+    /// of each network, then per network: clip the gradient norm to `max_grad_norm` and
+    /// take one Adam step. The critic's steps run on a scoped second thread. Returns per
+    /// minibatch its loss terms and the two pre-clipping grad norms (actor, critic).
+    pub(crate) fn ppo_minibatches(
         &mut self,
-        rows: &PpoRows,
+        minibatches: &[PpoRows],
         cfg: &PpoConfig,
-    ) -> (PpoRowStats, [f64; 2]) {
-        let stats = self.ppo_gradients(rows, cfg);
-        let mut norms = [0.0; 2];
-        for (k, net) in [&mut self.actor, &mut self.critic].into_iter().enumerate() {
-            norms[k] = net.clip_grad_norm(cfg.max_grad_norm);
-            net.adam_step();
-        }
-        (stats, norms)
+    ) -> Result<Vec<(PpoRowStats, [f64; 2])>, LearnerError> {
+        let (actor, critic) = (&mut self.actor, &mut self.critic);
+        let (policy, value) = std::thread::scope(|scope| {
+            let critic_steps = std::thread::Builder::new()
+                .name("fused-critic".into())
+                .spawn_scoped(scope, || {
+                    minibatches
+                        .iter()
+                        .map(|rows| critic.value_minibatch(rows, cfg))
+                        .collect::<Vec<_>>()
+                })
+                .map_err(|source| LearnerError::Io {
+                    path: "spawning the fused critic thread".into(),
+                    source,
+                })?;
+            let policy: Vec<_> = minibatches
+                .iter()
+                .map(|rows| actor.policy_minibatch(rows, cfg))
+                .collect();
+            let value = critic_steps
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            Ok::<_, LearnerError>((policy, value))
+        })?;
+        Ok(policy
+            .into_iter()
+            .zip(value)
+            .map(|((terms, actor_norm), (value_loss, critic_norm))| {
+                (
+                    PpoRowStats::combine(terms, value_loss),
+                    [actor_norm, critic_norm],
+                )
+            })
+            .collect())
     }
 
     /// Forward both networks on the minibatch, the loss gradient at their outputs, and the
-    /// backward passes into each network's gradients.
+    /// backward passes into each network's gradients (no step).
+    #[cfg(test)]
     pub(crate) fn ppo_gradients(&mut self, rows: &PpoRows, cfg: &PpoConfig) -> PpoRowStats {
-        let batch = rows.indices.len();
-        self.gather_obs(rows.obs, rows.indices.iter().map(|&i| i as usize));
-        self.actor.forward(&self.x, batch, &mut self.actor_act);
-        self.critic.forward(&self.x, batch, &mut self.critic_act);
-        let stats = loss::ppo_output_gradients(
-            rows,
-            cfg,
-            &self.actor_act.out,
-            &self.critic_act.out,
-            &mut self.d_logits,
-            &mut self.d_values,
-        );
-        self.actor
-            .backward(&self.x, batch, &self.actor_act, &self.d_logits);
-        self.critic
-            .backward(&self.x, batch, &self.critic_act, &self.d_values);
-        stats
+        let indices = || rows.indices.iter().map(|&i| i as usize);
+        let terms = self.actor.gradients(rows.obs, indices(), |logits, d| {
+            loss::policy_output_gradients(rows, cfg, logits, d)
+        });
+        let value_loss = self.critic.gradients(rows.obs, indices(), |values, d| {
+            loss::value_output_gradients(rows, cfg, values, d)
+        });
+        PpoRowStats::combine(terms, value_loss)
     }
 
     /// One behaviour-cloning step on demonstrated rows: cross-entropy of the demo action
@@ -124,28 +203,24 @@ impl FusedMlps {
     /// [`crate::Learner::bc_step`]). Returns the loss before the step.
     pub(crate) fn bc_step(&mut self, obs: &[u8], actions: &[u8]) -> f32 {
         let loss = self.bc_gradients(obs, actions);
-        self.actor.adam_step();
+        self.actor.step(None);
         loss
     }
 
     /// The BC loss on the rows and its gradient in the actor's gradients.
     pub(crate) fn bc_gradients(&mut self, obs: &[u8], actions: &[u8]) -> f32 {
-        let batch = actions.len();
-        self.gather_obs(obs, 0..batch);
-        self.actor.forward(&self.x, batch, &mut self.actor_act);
-        let loss = loss::bc_output_gradients(actions, &self.actor_act.out, &mut self.d_logits);
-        self.actor
-            .backward(&self.x, batch, &self.actor_act, &self.d_logits);
-        loss
+        self.actor.gradients(obs, 0..actions.len(), |logits, d| {
+            loss::bc_output_gradients(actions, logits, d)
+        })
     }
 
     /// The network a parameter name (`actor.*` / `critic.*`) belongs to.
     #[cfg(test)]
     fn net_mut(&mut self, name: &str) -> &mut FusedMlp {
         if name.starts_with("actor.") {
-            &mut self.actor
+            &mut self.actor.net
         } else {
-            &mut self.critic
+            &mut self.critic.net
         }
     }
 }

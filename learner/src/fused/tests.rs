@@ -194,9 +194,9 @@ fn clipping_and_adam_match_the_candle_optimiser() {
                     .map(|_| rng.random_range(-1.0..1.0))
                     .collect();
                 let net = if *group == ParamGroup::Actor {
-                    &mut fused.actor
+                    &mut fused.actor.net
                 } else {
-                    &mut fused.critic
+                    &mut fused.critic.net
                 };
                 *net.grad_mut(name) = g.clone();
                 store.insert(
@@ -206,9 +206,9 @@ fn clipping_and_adam_match_the_candle_optimiser() {
             }
             let norm = clip_grad_norm(&vars, &mut store, max_norm).unwrap();
             let net = if *group == ParamGroup::Actor {
-                &mut fused.actor
+                &mut fused.actor.net
             } else {
-                &mut fused.critic
+                &mut fused.critic.net
             };
             let fused_norm = net.clip_grad_norm(max_norm);
             assert!(

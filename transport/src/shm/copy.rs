@@ -10,8 +10,12 @@
 //! On a 2-core Intel Xeon VM the balance is different: there the subscriber's copy out
 //! pays for lines that streaming stores pushed to memory, and 64 KiB messages ran at
 //! 4.4-6.9 GB/s streamed against 7.7-8.9 GB/s with plain copies (alternating binaries).
-//! So only full 128 KiB chunks (messages over 96 KiB) stream; smaller pieces keep the
-//! cached copy, which the subscriber finds in the shared cache.
+//! So only full 128 KiB chunks (messages over 96 KiB) stream, and only on AMD CPUs: on the
+//! Intel VM, once the subscriber's copy out stopped faulting its pages in (`pool`), plain
+//! copies won at 1 MiB too (alternating binaries, three rounds: 7.0, 12.2, 7.0 GB/s plain
+//! against 5.9-6.1 GB/s streamed), while the EPYC VM went from 5.7-8.2 to 8.0-10.3 GB/s
+//! with streaming. Smaller pieces keep the cached copy, which the subscriber finds in the
+//! shared cache.
 
 use std::mem::MaybeUninit;
 
@@ -26,7 +30,7 @@ pub fn to_shared(dst: &mut [MaybeUninit<u8>], src: &[u8]) {
         "destination and source lengths differ"
     );
     #[cfg(target_arch = "x86_64")]
-    if src.len() >= STREAM_MIN_BYTES {
+    if src.len() >= STREAM_MIN_BYTES && streams_full_chunks() {
         // SAFETY: both ranges are `src.len()` bytes long and valid (checked above), and a
         // `&mut` destination cannot overlap a `&` source.
         unsafe { stream_copy(dst.as_mut_ptr().cast::<u8>(), src.as_ptr(), src.len()) };
@@ -36,6 +40,24 @@ pub fn to_shared(dst: &mut [MaybeUninit<u8>], src: &[u8]) {
     let src_uninit =
         unsafe { std::slice::from_raw_parts(src.as_ptr().cast::<MaybeUninit<u8>>(), src.len()) };
     dst.copy_from_slice(src_uninit);
+}
+
+/// Whether full chunks are written with streaming stores: on AMD CPUs (see the module
+/// notes for what was measured where).
+#[cfg(target_arch = "x86_64")]
+fn streams_full_chunks() -> bool {
+    static AMD: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *AMD.get_or_init(|| {
+        // CPUID leaf 0: the vendor string in EBX, EDX, ECX.
+        #[allow(unused_unsafe)] // `__cpuid` is safe to call on newer toolchains
+        // SAFETY: CPUID exists on every x86_64 CPU.
+        let leaf = unsafe { std::arch::x86_64::__cpuid(0) };
+        let mut vendor = [0u8; 12];
+        vendor[..4].copy_from_slice(&leaf.ebx.to_le_bytes());
+        vendor[4..8].copy_from_slice(&leaf.edx.to_le_bytes());
+        vendor[8..].copy_from_slice(&leaf.ecx.to_le_bytes());
+        &vendor == b"AuthenticAMD"
+    })
 }
 
 /// `len` bytes from `src` to `dst` with SSE2 streaming stores (SSE2 is part of every
@@ -90,11 +112,17 @@ mod tests {
                 STREAM_MIN_BYTES + 63,
                 STREAM_MIN_BYTES * 2 + 17,
             ]);
-        for len in lengths {
+        // Both ways of copying, whichever this CPU's `to_shared` picks.
+        let stream = |dst: &mut [MaybeUninit<u8>], src: &[u8]| {
+            // SAFETY: equal lengths (sliced so below), distinct buffers.
+            unsafe { stream_copy(dst.as_mut_ptr().cast::<u8>(), src.as_ptr(), src.len()) }
+        };
+        let copies: [&dyn Fn(&mut [MaybeUninit<u8>], &[u8]); 2] = [&to_shared, &stream];
+        for (len, copy) in lengths.flat_map(|len| copies.map(|copy| (len, copy))) {
             for misalign in 0..17 {
                 let mut buffer = vec![MaybeUninit::new(0xAAu8); len + 32];
                 let src = &source[misalign..misalign + len];
-                to_shared(&mut buffer[misalign..misalign + len], src);
+                copy(&mut buffer[misalign..misalign + len], src);
                 // SAFETY: every byte of `buffer` was initialised above.
                 let bytes: Vec<u8> = buffer.iter().map(|b| unsafe { b.assume_init() }).collect();
                 assert_eq!(

@@ -5,13 +5,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use bytes::{Bytes, BytesMut};
+use bytes::Bytes;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use tokio::sync::mpsc;
 
 use super::frames::{self, FIN_ACK_BASE, HELLO_BASE};
-use super::pool::BufferPool;
+use super::pool::{BufferPool, PoolBuffer};
 use super::{MAX_PUBLISHERS, liveness};
 use crate::{Envelope, TransportError};
 
@@ -137,7 +137,7 @@ struct Assembly {
     session: u64,
     sequence: u64,
     next_chunk: u32,
-    bytes: BytesMut,
+    bytes: PoolBuffer,
 }
 
 struct Worker {
@@ -300,7 +300,7 @@ fn assemble(
             session: header.session,
             sequence: header.sequence,
             next_chunk: 0,
-            bytes: BytesMut::with_capacity(header.message_len as usize),
+            bytes: pool.take(header.message_len as usize),
         });
     }
     let assembly = slot.as_mut().expect("set above");
