@@ -24,7 +24,7 @@ use crate::config::{RolloutMode, ServerConfig};
 use crate::demos::{DemoTable, InsertOutcome, Origin, TableError};
 use crate::rollouts::RolloutQueue;
 use crate::roster::Roster;
-use crate::store::{DemoStore, SubmitError};
+use crate::store::{DemoStore, SubmitError, episode_return};
 use crate::validate::ValidationError;
 use crate::weights::{self, Assembler, WeightsTable};
 
@@ -72,16 +72,18 @@ impl Shared {
         self: &Arc<Self>,
         batch: EpisodeBatch,
     ) -> Result<SubmitAck, Status> {
-        let returns: Vec<f64> = batch
-            .episodes
-            .iter()
-            .map(|e| e.rewards.iter().map(|&r| f64::from(r)).sum())
-            .collect();
-        let ack = if self.stages_online_episodes() {
-            self.stage(batch.episodes).await?
-        } else {
-            self.submit(batch.episodes, Origin::Online).await?
-        };
+        if self.stages_online_episodes() {
+            // Their returns count when they are committed, in canonical order.
+            return self.stage(batch.episodes).await;
+        }
+        let returns: Vec<f64> = batch.episodes.iter().map(episode_return).collect();
+        let ack = self.submit(batch.episodes, Origin::Online).await?;
+        self.record_returns(returns);
+        Ok(ack)
+    }
+
+    /// Adds finished online episodes' returns to the window `return_mean100` averages.
+    fn record_returns(&self, returns: Vec<f64>) {
         let mut recent = self.online_returns.lock().expect("returns lock");
         for r in returns {
             if recent.len() == 100 {
@@ -89,7 +91,6 @@ impl Shared {
             }
             recent.push_back(r);
         }
-        Ok(ack)
     }
 
     /// Sync mode, once a learner has published weights: online episodes wait for their
@@ -112,10 +113,11 @@ impl Shared {
             return Ok(());
         }
         let shared = Arc::clone(self);
-        tokio::task::spawn_blocking(move || shared.store.commit_through(version))
+        let committed = tokio::task::spawn_blocking(move || shared.store.commit_through(version))
             .await
             .map_err(|e| Status::internal(format!("commit task failed: {e}")))?
             .map_err(submit_status)?;
+        self.record_returns(committed.returns);
         Ok(())
     }
 
@@ -272,10 +274,31 @@ impl BufferServer for BufferService {
                 request.batch_size
             )));
         }
+        let seeds = if request.seeds.is_empty() {
+            vec![request.seed]
+        } else {
+            request.seeds
+        };
+        let rows = u64::from(request.batch_size) * seeds.len() as u64;
+        if rows > u64::from(MAX_SAMPLE_BATCH) {
+            return Err(Status::invalid_argument(format!(
+                "seeds: {} draws of batch_size {} are {rows} rows, more than {MAX_SAMPLE_BATCH}",
+                seeds.len(),
+                request.batch_size
+            )));
+        }
         let (observations, actions) = self
             .shared
             .store
-            .with_table(|table| table.sample(request.batch_size as usize, request.seed))
+            .with_table(|table| {
+                let (mut observations, mut actions) = (Vec::new(), Vec::new());
+                for &seed in &seeds {
+                    let (obs, acts) = table.sample(request.batch_size as usize, seed)?;
+                    observations.extend_from_slice(&obs);
+                    actions.extend_from_slice(&acts);
+                }
+                Ok((observations, actions))
+            })
             .map_err(|e| match e {
                 TableError::Empty => Status::failed_precondition("the demos table is empty"),
                 other => Status::internal(other.to_string()),

@@ -62,9 +62,23 @@ impl Writer {
     }
 }
 
+/// What a commit applied.
+#[derive(Debug, Default)]
+pub struct Committed {
+    pub outcome: InsertOutcome,
+    /// The committed episodes' returns, in the order they entered the table (so a sync
+    /// run's recent-returns window does not depend on which actor's episodes came first).
+    pub returns: Vec<f64>,
+}
+
+/// An episode's undiscounted return.
+pub fn episode_return(episode: &Episode) -> f64 {
+    episode.rewards.iter().map(|&r| f64::from(r)).sum()
+}
+
 /// Moves the staged episodes of versions `..= version` into `table`: one insertion per
 /// policy version, oldest first, each in [`canonical_order`].
-fn apply_commit(staged: &mut Vec<Episode>, version: u64, table: &mut DemoTable) -> InsertOutcome {
+fn apply_commit(staged: &mut Vec<Episode>, version: u64, table: &mut DemoTable) -> Committed {
     let mut by_version: BTreeMap<u64, Vec<Episode>> = BTreeMap::new();
     let mut kept = Vec::new();
     for episode in staged.drain(..) {
@@ -78,17 +92,21 @@ fn apply_commit(staged: &mut Vec<Episode>, version: u64, table: &mut DemoTable) 
         }
     }
     *staged = kept;
-    let mut total = InsertOutcome::default();
+    let mut committed = Committed::default();
     for (_, mut episodes) in by_version {
         canonical_order(&mut episodes);
+        committed
+            .returns
+            .extend(episodes.iter().map(episode_return));
         let outcome = table.insert(episodes, Origin::Online);
+        let total = &mut committed.outcome;
         total.episodes += outcome.episodes;
         total.rows += outcome.rows;
         total.evicted += outcome.evicted;
         total.replicas += outcome.replicas;
         total.rescored += outcome.rescored;
     }
-    total
+    committed
 }
 
 #[derive(Debug)]
@@ -287,22 +305,23 @@ impl DemoStore {
 
     /// Applies the staged episodes of every policy version up to `version` (one batch per
     /// version, in canonical order), logging the commit first; nothing when none is staged.
-    pub fn commit_through(&self, version: u64) -> Result<InsertOutcome, SubmitError> {
+    pub fn commit_through(&self, version: u64) -> Result<Committed, SubmitError> {
         let mut writer = self.writer.lock().expect("writer lock");
         if !writer.staged.iter().any(|e| e.policy_version <= version) {
-            return Ok(InsertOutcome::default());
+            return Ok(Committed::default());
         }
         // Not fsynced: the commit is on the learner's critical path (NextRollout answers
         // after it), and losing it in a crash loses nothing acknowledged. The episodes it
         // commits are durable as staged records, a restart replays them as staged, and the
         // next commit applies them in the same canonical per-version order.
         writer.log_unsynced(RecordKind::Commit, &version.to_le_bytes())?;
-        let outcome = apply_commit(
+        let committed = apply_commit(
             &mut writer.staged,
             version,
             &mut self.table.lock().expect("table lock"),
         );
         drop(writer);
+        let outcome = &committed.outcome;
         metrics::counter!("headstart_demos_inserted_episodes_total", "source" => "online")
             .increment(outcome.episodes);
         metrics::counter!("headstart_demos_inserted_rows_total", "source" => "online")
@@ -310,7 +329,7 @@ impl DemoStore {
         metrics::counter!("headstart_demos_evicted_episodes_total").increment(outcome.evicted);
         metrics::counter!("headstart_demos_rescored_episodes_total").increment(outcome.rescored);
         self.publish_gauges();
-        Ok(outcome)
+        Ok(committed)
     }
 
     /// Online episodes acknowledged but not yet committed.

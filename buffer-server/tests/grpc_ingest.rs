@@ -135,7 +135,7 @@ async fn every_bad_input_is_rejected_whole_with_what_and_where() {
     let status = client
         .sample_demos(SampleDemosRequest {
             batch_size: 0,
-            seed: 0,
+            ..Default::default()
         })
         .await
         .unwrap_err();
@@ -275,6 +275,7 @@ async fn restart_restores_table_counts_and_samples() {
             c.sample_demos(SampleDemosRequest {
                 batch_size: 64,
                 seed: 11,
+                ..Default::default()
             })
             .await
             .unwrap()
@@ -299,6 +300,37 @@ async fn restart_restores_table_counts_and_samples() {
     };
     assert_eq!(demos(&after), demos(&before));
     assert_eq!(sample(&mut server.client).await, drawn);
+    // Several seeds in one call: the same rows as one call per seed, in order.
+    let draw = |seed: Option<u64>, seeds: Vec<u64>| {
+        let mut c = server.client.clone();
+        async move {
+            c.sample_demos(SampleDemosRequest {
+                batch_size: 64,
+                seed: seed.unwrap_or(0),
+                seeds,
+            })
+            .await
+            .map(|r| r.into_inner())
+        }
+    };
+    let both = draw(None, vec![11, 12]).await.unwrap();
+    let second = draw(Some(12), vec![]).await.unwrap();
+    assert_eq!(
+        both.observations,
+        [drawn.observations.clone(), second.observations].concat()
+    );
+    assert_eq!(
+        both.actions,
+        [drawn.actions.clone(), second.actions].concat()
+    );
+    let other_seed = draw(Some(13), vec![]).await.unwrap();
+    assert_ne!(drawn.observations, other_seed.observations);
+    let too_many = draw(None, vec![0; 1 << 15]).await.unwrap_err();
+    assert_eq!(too_many.code(), Code::InvalidArgument);
+    assert!(
+        too_many.message().starts_with("seeds: 32768 draws"),
+        "{too_many:?}"
+    );
     // The schema survived too: another env id is still refused.
     let mut other = episode(9, &[1], 1.0);
     other.env_id = "MiniGrid-Other-v0".into();

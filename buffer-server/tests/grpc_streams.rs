@@ -3,12 +3,12 @@
 
 mod common;
 
-use common::ENV;
 use common::server::{connect, start, stats};
+use common::{ENV, episode};
 use headstart_buffer_server::config::{RolloutMode, ServerConfig};
 use headstart_proto::v1::{
-    ModelSpec, NextRolloutRequest, ObsDtype, ObsSpec, RolloutChunk, WatchWeightsRequest,
-    WeightsChunk,
+    Episode, EpisodeBatch, EpisodeSource, ModelSpec, NextRolloutRequest, ObsDtype, ObsSpec,
+    RolloutChunk, WatchWeightsRequest, WeightsChunk,
 };
 use tonic::Code;
 use tonic::transport::Channel;
@@ -288,4 +288,61 @@ async fn health_and_reflection_are_served() {
         "{names:?}"
     );
     server.stop().await;
+}
+
+/// Sync mode: the window of recent online returns (`return_mean100`) is filled at each
+/// version's commit, in the commit's canonical order, so it does not depend on which actor's
+/// episodes arrived first, also once more than 100 returns have passed through it (in
+/// arrival order the last 100 of these 160 are a different set for each order).
+#[tokio::test]
+async fn sync_mode_return_window_does_not_depend_on_arrival_order() {
+    let batch = |actor: u32| EpisodeBatch {
+        episodes: (0..80u32)
+            .map(|i| Episode {
+                policy_version: 1,
+                actor_id: actor,
+                source: EpisodeSource::Online as i32,
+                ..episode(
+                    u64::from(actor * 1000 + i),
+                    &[i as u8, actor as u8],
+                    (actor * 80 + i) as f32 / 160.0,
+                )
+            })
+            .collect(),
+    };
+    let mut means = Vec::new();
+    for first in [0u32, 1] {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = ServerConfig::default();
+        config.rollouts.mode = RolloutMode::Sync;
+        let mut server = start(dir.path(), config).await;
+        let client = &mut server.client;
+        client
+            .publish_weights(tokio_stream::iter(weights_chunks(1, &[7; 64], 64)))
+            .await
+            .unwrap();
+        for actor in [first, 1 - first] {
+            client.submit_episodes(batch(actor)).await.unwrap();
+        }
+        assert_eq!(
+            stats(client).await.return_mean100,
+            0.0,
+            "staged episodes count at their commit"
+        );
+        // The learner takes version 1's batch (none came: it times out), which commits.
+        client
+            .next_rollout(NextRolloutRequest {
+                version: 1,
+                steps: 1,
+                timeout_ms: 50,
+            })
+            .await
+            .unwrap();
+        let after = stats(client).await;
+        assert_eq!(after.demo_episodes, 160);
+        means.push(after.return_mean100);
+        server.stop().await;
+    }
+    assert!(means[0] > 0.0, "{means:?}");
+    assert_eq!(means[0], means[1], "return_mean100 by arrival order");
 }

@@ -239,7 +239,7 @@ impl Learner {
                         advantages: adv,
                     })
                     .collect();
-                fused.ppo_minibatches(&rows, &cfg)?
+                fused.ppo_minibatches(&rows, &cfg)
             }
             UpdatePath::Candle(all) => minibatches
                 .into_iter()

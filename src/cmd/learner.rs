@@ -344,6 +344,10 @@ async fn publish_blob(
     Ok(ack.map(|ack| (ack.version, sha256)))
 }
 
+/// Largest SampleDemos reply the learner asks for: draws are grouped into calls up to this
+/// size (MiniGrid: a whole update's 5 x 256 rows, or a pre-training group of 100, per call).
+const SAMPLE_REPLY_BYTES: usize = 8 << 20;
+
 /// `count` BC batches from the server's demos table; None when the table is empty (or on
 /// shutdown while the server is away).
 async fn fetch_demos(
@@ -352,35 +356,59 @@ async fn fetch_demos(
     first_step: u64,
     count: usize,
 ) -> anyhow::Result<Option<Prefetched>> {
+    let (batch_size, obs_len) = (config.bc.batch_size, config.spec.obs_len());
+    let per_call = (SAMPLE_REPLY_BYTES / (batch_size * (obs_len + 1)).max(1)).max(1);
+    // One seed per BC step, from the run seed and the BC step count (checkpointed): the
+    // draws are reproducible, across a resume too.
+    let seeds: Vec<u64> = (0..count as u64)
+        .map(|k| headstart_learner::bc::bc_sample_seed(config.seed, first_step + k))
+        .collect();
     let mut batches = Vec::with_capacity(count);
-    for k in 0..count as u64 {
-        // One seed per BC step, from the run seed and the BC step count (checkpointed): the
-        // draws are reproducible, across a resume too.
-        let seed = headstart_learner::bc::bc_sample_seed(config.seed, first_step + k);
+    for group in seeds.chunks(per_call) {
         let request = SampleDemosRequest {
-            batch_size: config.bc.batch_size as u32,
-            seed,
+            batch_size: batch_size as u32,
+            seeds: group.to_vec(),
+            ..Default::default()
         };
         let reply = link
-            .call("SampleDemos", |mut c| async move {
-                match c.sample_demos(request).await {
-                    // An empty table is an answer, not a failure.
-                    Err(status) if status.code() == Code::FailedPrecondition => {
-                        Ok(tonic::Response::new(None))
+            .call("SampleDemos", |mut c| {
+                let request = request.clone();
+                async move {
+                    match c.sample_demos(request).await {
+                        // An empty table is an answer, not a failure.
+                        Err(status) if status.code() == Code::FailedPrecondition => {
+                            Ok(tonic::Response::new(None))
+                        }
+                        other => other.map(|r| r.map(Some)),
                     }
-                    other => other.map(|r| r.map(Some)),
                 }
             })
             .await?;
         let Some(Some(reply)) = reply else {
             return Ok(None);
         };
-        batches.push(DemoBatch {
-            obs: reply.observations.to_vec(),
-            actions: reply.actions.to_vec(),
-        });
+        if reply.actions.len() != group.len() * batch_size
+            || reply.observations.len() != reply.actions.len() * obs_len
+        {
+            anyhow::bail!(
+                "SampleDemos answered {} rows ({} observation bytes) for {} draws of {batch_size} rows of {obs_len} bytes",
+                reply.actions.len(),
+                reply.observations.len(),
+                group.len()
+            );
+        }
+        for (obs, actions) in reply
+            .observations
+            .chunks(batch_size * obs_len)
+            .zip(reply.actions.chunks(batch_size))
+        {
+            batches.push(DemoBatch {
+                obs: obs.to_vec(),
+                actions: actions.to_vec(),
+            });
+        }
     }
-    Ok(Some(Prefetched::new(config.spec.obs_len(), batches)))
+    Ok(Some(Prefetched::new(obs_len, batches)))
 }
 
 /// Runs `steps` BC steps on fetched rows (in groups, so memory stays small); returns the

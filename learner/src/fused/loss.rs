@@ -47,36 +47,15 @@ fn log_softmax_row(z: &[f32], logp: &mut [f32]) {
     }
 }
 
-/// The actor's share of a minibatch's loss terms (the critic's is the value loss).
-#[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct PolicyTerms {
-    pub(crate) policy_loss: f32,
-    pub(crate) entropy: f32,
-    pub(crate) approx_kl: f32,
-    pub(crate) clipfrac: f32,
-}
-
-impl PpoRowStats {
-    /// The minibatch's terms from the actor's and the critic's halves.
-    pub(crate) fn combine(policy: PolicyTerms, value_loss: f32) -> Self {
-        Self {
-            policy_loss: policy.policy_loss,
-            value_loss,
-            entropy: policy.entropy,
-            approx_kl: policy.approx_kl,
-            clipfrac: policy.clipfrac,
-        }
-    }
-}
-
 /// Fills `d_logits [B, A]` with the gradient of `policy_loss - ent_coef entropy` (the only
-/// terms that reach the actor); returns those terms, KL and clip fraction.
+/// terms that reach the actor); returns those terms, KL and clip fraction (`value_loss` is
+/// the critic's half, [`value_output_gradients`], and 0 here).
 pub(crate) fn policy_output_gradients(
     rows: &PpoRows,
     cfg: &PpoConfig,
     logits: &[f32],
     d_logits: &mut Vec<f32>,
-) -> PolicyTerms {
+) -> PpoRowStats {
     let batch = rows.indices.len();
     let num_actions = logits.len() / batch;
     let inv_batch = 1.0 / batch as f32;
@@ -114,8 +93,9 @@ pub(crate) fn policy_output_gradients(
         }
     }
     let n = batch as f64;
-    PolicyTerms {
+    PpoRowStats {
         policy_loss: (policy / n) as f32,
+        value_loss: 0.0,
         entropy: (entropy / n) as f32,
         approx_kl: (kl / n) as f32,
         clipfrac: (clipped / n) as f32,

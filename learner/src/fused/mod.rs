@@ -13,7 +13,6 @@
 mod loss;
 mod mlp;
 
-use loss::PolicyTerms;
 pub(crate) use loss::{PpoRowStats, PpoRows};
 
 use headstart_policy::ParamGroup;
@@ -23,6 +22,25 @@ use crate::adam::Adam;
 use crate::config::PpoConfig;
 use crate::error::LearnerError;
 use mlp::FusedMlp;
+
+/// Two threads, kept for the process's lifetime, for the actor's and the critic's halves of
+/// an update (`None`, and the halves run one after the other, if they cannot be started).
+///
+/// Persistent and woken per update, not spawned per update: a new thread starts on its
+/// parent's core and preempts it, and on the 2-core machine the scheduler then took up to
+/// ~3 ms to move one of the two to the idle core (`perf sched timehist`), every update.
+fn pair_pool() -> Option<&'static rayon::ThreadPool> {
+    static POOL: std::sync::OnceLock<Option<rayon::ThreadPool>> = std::sync::OnceLock::new();
+    POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .thread_name(|i| format!("fused-{i}"))
+            .build()
+            .map_err(|error| tracing::warn!(%error, "no threads for the fused update; running its halves in turn"))
+            .ok()
+    })
+    .as_ref()
+}
 
 /// One of the two networks with the buffers its half of a minibatch needs.
 struct Side {
@@ -80,7 +98,7 @@ impl Side {
     }
 
     /// The actor's half of a PPO minibatch: policy + entropy gradients, clip, Adam.
-    fn policy_minibatch(&mut self, rows: &PpoRows, cfg: &PpoConfig) -> (PolicyTerms, f64) {
+    fn policy_minibatch(&mut self, rows: &PpoRows, cfg: &PpoConfig) -> (PpoRowStats, f64) {
         let terms = self.gradients(
             rows.obs,
             rows.indices.iter().map(|&i| i as usize),
@@ -105,8 +123,8 @@ impl Side {
 /// The two share no parameter and no optimiser, and each loss term reaches only one of
 /// them (policy and entropy the actor, value the critic), so a PPO update is two
 /// independent sequences of minibatch steps over the same rows: [`Self::ppo_minibatches`]
-/// runs the critic's on a second thread beside the actor's. Each thread does exactly the
-/// arithmetic one thread would, so the result does not depend on it.
+/// runs them on two threads at once. Each thread does exactly the arithmetic one thread
+/// would, so the result does not depend on it.
 pub(crate) struct FusedMlps {
     actor: Side,
     critic: Side,
@@ -142,46 +160,44 @@ impl FusedMlps {
 
     /// PPO minibatch steps in order, per minibatch: forward, loss gradients and backward
     /// of each network, then per network: clip the gradient norm to `max_grad_norm` and
-    /// take one Adam step. The critic's steps run on a scoped second thread. Returns per
-    /// minibatch its loss terms and the two pre-clipping grad norms (actor, critic).
+    /// take one Adam step. The two networks' sequences run side by side on [`pair_pool`].
+    /// Returns per minibatch its loss terms and the two pre-clipping grad norms (actor,
+    /// critic).
     pub(crate) fn ppo_minibatches(
         &mut self,
         minibatches: &[PpoRows],
         cfg: &PpoConfig,
-    ) -> Result<Vec<(PpoRowStats, [f64; 2])>, LearnerError> {
+    ) -> Vec<(PpoRowStats, [f64; 2])> {
         let (actor, critic) = (&mut self.actor, &mut self.critic);
-        let (policy, value) = std::thread::scope(|scope| {
-            let critic_steps = std::thread::Builder::new()
-                .name("fused-critic".into())
-                .spawn_scoped(scope, || {
-                    minibatches
-                        .iter()
-                        .map(|rows| critic.value_minibatch(rows, cfg))
-                        .collect::<Vec<_>>()
-                })
-                .map_err(|source| LearnerError::Io {
-                    path: "spawning the fused critic thread".into(),
-                    source,
-                })?;
-            let policy: Vec<_> = minibatches
+        let mut actor_steps = move || {
+            minibatches
                 .iter()
                 .map(|rows| actor.policy_minibatch(rows, cfg))
-                .collect();
-            let value = critic_steps
-                .join()
-                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
-            Ok::<_, LearnerError>((policy, value))
-        })?;
-        Ok(policy
+                .collect::<Vec<_>>()
+        };
+        let mut critic_steps = move || {
+            minibatches
+                .iter()
+                .map(|rows| critic.value_minibatch(rows, cfg))
+                .collect::<Vec<_>>()
+        };
+        let (policy, value) = match pair_pool() {
+            Some(pool) => pool.install(|| rayon::join(actor_steps, critic_steps)),
+            None => (actor_steps(), critic_steps()),
+        };
+        policy
             .into_iter()
             .zip(value)
             .map(|((terms, actor_norm), (value_loss, critic_norm))| {
                 (
-                    PpoRowStats::combine(terms, value_loss),
+                    PpoRowStats {
+                        value_loss,
+                        ..terms
+                    },
                     [actor_norm, critic_norm],
                 )
             })
-            .collect())
+            .collect()
     }
 
     /// Forward both networks on the minibatch, the loss gradient at their outputs, and the
@@ -195,7 +211,10 @@ impl FusedMlps {
         let value_loss = self.critic.gradients(rows.obs, indices(), |values, d| {
             loss::value_output_gradients(rows, cfg, values, d)
         });
-        PpoRowStats::combine(terms, value_loss)
+        PpoRowStats {
+            value_loss,
+            ..terms
+        }
     }
 
     /// One behaviour-cloning step on demonstrated rows: cross-entropy of the demo action

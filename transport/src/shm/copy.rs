@@ -117,7 +117,8 @@ mod tests {
             // SAFETY: equal lengths (sliced so below), distinct buffers.
             unsafe { stream_copy(dst.as_mut_ptr().cast::<u8>(), src.as_ptr(), src.len()) }
         };
-        let copies: [&dyn Fn(&mut [MaybeUninit<u8>], &[u8]); 2] = [&to_shared, &stream];
+        type Copy<'a> = &'a dyn Fn(&mut [MaybeUninit<u8>], &[u8]);
+        let copies: [Copy; 2] = [&to_shared, &stream];
         for (len, copy) in lengths.flat_map(|len| copies.map(|copy| (len, copy))) {
             for misalign in 0..17 {
                 let mut buffer = vec![MaybeUninit::new(0xAAu8); len + 32];
