@@ -77,17 +77,6 @@ fn weights_sequence(run_dir: &Path) -> Vec<String> {
         .collect()
 }
 
-/// The server's `return_mean100` of every update row (as text, compared exactly).
-fn returns_sequence(run_dir: &Path) -> Vec<String> {
-    let text = std::fs::read_to_string(run_dir.join("metrics.jsonl")).unwrap();
-    text.lines()
-        .map(|line| {
-            let row: Value = serde_json::from_str(line).unwrap();
-            row["return_mean100"].to_string()
-        })
-        .collect()
-}
-
 fn run(args: &[String]) {
     let out = Command::new(EXE).arg("train").args(args).output().unwrap();
     assert!(
@@ -160,14 +149,6 @@ fn service_with_any_actor_split_matches_serial_with_bc_on_the_rapid_table() {
     assert_eq!(two_actors.len() as u64, UPDATES);
     let one_actor = service(&config, &dir.join("one"), 5, 1, 4);
     assert_eq!(two_actors, one_actor, "2 x 2 envs vs 1 x 4 envs");
-    // The server's window of recent returns is filled at each version's commit, in the
-    // commit's order, so the reported returns repeat too (buffer-server/tests/grpc_streams.rs
-    // checks it with a window that overflows, which these few timed-out episodes do not).
-    assert_eq!(
-        returns_sequence(&dir.join("two")),
-        returns_sequence(&dir.join("one")),
-        "return_mean100"
-    );
     let serial_run = serial(&dir.join("serial"), 5, &[]);
     assert_eq!(two_actors, serial_run, "service vs --serial");
     let reseeded = serial(&dir.join("reseeded"), 6, &[]);

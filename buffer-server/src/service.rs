@@ -21,10 +21,10 @@ use tonic::{Request, Response, Status, Streaming};
 
 use crate::auth;
 use crate::config::{RolloutMode, ServerConfig};
-use crate::demos::{DemoTable, InsertOutcome, Origin, TableError};
+use crate::demos::{DemoTable, InsertOutcome, Origin, TableError, score};
 use crate::rollouts::RolloutQueue;
 use crate::roster::Roster;
-use crate::store::{DemoStore, SubmitError, episode_return};
+use crate::store::{DemoStore, SubmitError};
 use crate::validate::ValidationError;
 use crate::weights::{self, Assembler, WeightsTable};
 
@@ -76,7 +76,11 @@ impl Shared {
             // Their returns count when they are committed, in canonical order.
             return self.stage(batch.episodes).await;
         }
-        let returns: Vec<f64> = batch.episodes.iter().map(episode_return).collect();
+        let returns: Vec<f64> = batch
+            .episodes
+            .iter()
+            .map(|e| score::extrinsic(&e.rewards))
+            .collect();
         let ack = self.submit(batch.episodes, Origin::Online).await?;
         self.record_returns(returns);
         Ok(ack)

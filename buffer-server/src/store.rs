@@ -20,7 +20,9 @@ use headstart_proto::v1::{Episode, EpisodeBatch};
 use prost::Message;
 
 use crate::config::DemosConfig;
-use crate::demos::{DemoStats, DemoTable, InsertOutcome, Origin, TableError, canonical_order};
+use crate::demos::{
+    DemoStats, DemoTable, InsertOutcome, Origin, TableError, canonical_order, score,
+};
 use crate::persist::PersistError;
 use crate::persist::snapshot::{self, Snapshot, StoredRecord};
 use crate::persist::wal::{RecordKind, Wal};
@@ -71,11 +73,6 @@ pub struct Committed {
     pub returns: Vec<f64>,
 }
 
-/// An episode's undiscounted return.
-pub fn episode_return(episode: &Episode) -> f64 {
-    episode.rewards.iter().map(|&r| f64::from(r)).sum()
-}
-
 /// Moves the staged episodes of versions `..= version` into `table`: one insertion per
 /// policy version, oldest first, each in [`canonical_order`].
 fn apply_commit(staged: &mut Vec<Episode>, version: u64, table: &mut DemoTable) -> Committed {
@@ -97,7 +94,7 @@ fn apply_commit(staged: &mut Vec<Episode>, version: u64, table: &mut DemoTable) 
         canonical_order(&mut episodes);
         committed
             .returns
-            .extend(episodes.iter().map(episode_return));
+            .extend(episodes.iter().map(|e| score::extrinsic(&e.rewards)));
         let outcome = table.insert(episodes, Origin::Online);
         let total = &mut committed.outcome;
         total.episodes += outcome.episodes;

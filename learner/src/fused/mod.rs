@@ -97,24 +97,22 @@ impl Side {
         norm
     }
 
-    /// The actor's half of a PPO minibatch: policy + entropy gradients, clip, Adam.
-    fn policy_minibatch(&mut self, rows: &PpoRows, cfg: &PpoConfig) -> (PpoRowStats, f64) {
-        let terms = self.gradients(
+    /// The actor's half of a PPO minibatch's gradients: policy + entropy.
+    fn policy_gradients(&mut self, rows: &PpoRows, cfg: &PpoConfig) -> PpoRowStats {
+        self.gradients(
             rows.obs,
             rows.indices.iter().map(|&i| i as usize),
             |logits, d| loss::policy_output_gradients(rows, cfg, logits, d),
-        );
-        (terms, self.step(Some(cfg.max_grad_norm)))
+        )
     }
 
-    /// The critic's half: value gradients, clip, Adam.
-    fn value_minibatch(&mut self, rows: &PpoRows, cfg: &PpoConfig) -> (f32, f64) {
-        let value_loss = self.gradients(
+    /// The critic's half: the value loss and its gradients.
+    fn value_gradients(&mut self, rows: &PpoRows, cfg: &PpoConfig) -> f32 {
+        self.gradients(
             rows.obs,
             rows.indices.iter().map(|&i| i as usize),
             |values, d| loss::value_output_gradients(rows, cfg, values, d),
-        );
-        (value_loss, self.step(Some(cfg.max_grad_norm)))
+        )
     }
 }
 
@@ -172,13 +170,19 @@ impl FusedMlps {
         let mut actor_steps = move || {
             minibatches
                 .iter()
-                .map(|rows| actor.policy_minibatch(rows, cfg))
+                .map(|rows| {
+                    let terms = actor.policy_gradients(rows, cfg);
+                    (terms, actor.step(Some(cfg.max_grad_norm)))
+                })
                 .collect::<Vec<_>>()
         };
         let mut critic_steps = move || {
             minibatches
                 .iter()
-                .map(|rows| critic.value_minibatch(rows, cfg))
+                .map(|rows| {
+                    let value_loss = critic.value_gradients(rows, cfg);
+                    (value_loss, critic.step(Some(cfg.max_grad_norm)))
+                })
                 .collect::<Vec<_>>()
         };
         let (policy, value) = match pair_pool() {
@@ -204,13 +208,8 @@ impl FusedMlps {
     /// backward passes into each network's gradients (no step).
     #[cfg(test)]
     pub(crate) fn ppo_gradients(&mut self, rows: &PpoRows, cfg: &PpoConfig) -> PpoRowStats {
-        let indices = || rows.indices.iter().map(|&i| i as usize);
-        let terms = self.actor.gradients(rows.obs, indices(), |logits, d| {
-            loss::policy_output_gradients(rows, cfg, logits, d)
-        });
-        let value_loss = self.critic.gradients(rows.obs, indices(), |values, d| {
-            loss::value_output_gradients(rows, cfg, values, d)
-        });
+        let terms = self.actor.policy_gradients(rows, cfg);
+        let value_loss = self.critic.value_gradients(rows, cfg);
         PpoRowStats {
             value_loss,
             ..terms

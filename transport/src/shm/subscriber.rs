@@ -12,7 +12,7 @@ use tokio::sync::mpsc;
 
 use super::frames::{self, FIN_ACK_BASE, HELLO_BASE};
 use super::pool::{BufferPool, PoolBuffer};
-use super::{MAX_PUBLISHERS, liveness};
+use super::{CHUNK_BYTES, MAX_PUBLISHERS, liveness};
 use crate::{Envelope, TransportError};
 
 /// Batches of messages buffered between shared memory and the consumer. Messages cross
@@ -300,7 +300,10 @@ fn assemble(
             session: header.session,
             sequence: header.sequence,
             next_chunk: 0,
-            bytes: pool.take(header.message_len as usize),
+            // Room for what the header says, but never more than its chunks can carry (a
+            // corrupt header must not make this allocate without bound).
+            bytes: pool
+                .take((header.message_len as usize).min(header.chunk_count as usize * CHUNK_BYTES)),
         });
     }
     let assembly = slot.as_mut().expect("set above");
