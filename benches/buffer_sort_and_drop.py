@@ -1,7 +1,7 @@
 """The paper's ranking buffer, re-implemented faithfully in numpy, timed per PPO update.
 
-What the paper's code does after every PPO update (spec/method.md 1.1-1.2, PCG repo
-`torch_ac/utils/ranking_buffer.py` + `Counter_Global`):
+What the paper's code does after every PPO update (docs/METHOD.md 1.1-1.2, PCG repo
+`pcg:torch_ac/utils/ranking_buffer.py` + `Counter_Global`):
   1. every episode that finished in the rollout is appended as rows of a float64 table with
      the paper's 307 columns (obs, action, reward, next_obs, done, ep_idx, ret, dret,
      step_order, local, global, totalscore, level, regret, longevity); longevity += 1 for

@@ -1,7 +1,7 @@
 /* Baseline for `headstart env bench --task procgen:*`: steps procgen's libenv.so straight
  * from C (dlopen, the libenv C API, no wrapper at all), with the same options, buffer layout
  * and a uniform-random policy, and prints one JSON line. Built and run by
- * benches/procgen_bench.sh. Struct layouts as in spec/procgen.md section 1. */
+ * benches/procgen_bench.sh. Struct layouts as in docs/PROCGEN.md section 1. */
 #include <dlfcn.h>
 #include <stdint.h>
 #include <stdio.h>

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """PyTorch side of `headstart bench train`: the paper's MiniGrid training loop in one file.
 
-Our own re-implementation of what spec/method.md says the paper's code does (not a copy of
+Our own re-implementation of what docs/METHOD.md says the paper's code does (not a copy of
 its repository), written the lean way a careful PyTorch user would write it:
 
 - 1 Python MiniGrid env (minigrid 3.2.0). Paper train-level seeding: level 0 first, then at

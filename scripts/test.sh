@@ -8,6 +8,7 @@ scripts/setup.sh
 export HEADSTART_PYTHON="$PWD/.venv/bin/python"
 
 cargo fmt --all -- --check
+python3 scripts/check-refs.py --self-test; python3 scripts/check-refs.py
 cargo build --workspace --all-targets --locked
 
 # The docker compose deployment, from the test build's binary, whenever an engine runs:

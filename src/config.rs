@@ -1,5 +1,5 @@
 //! Run configuration: one TOML file per experiment (`configs/*.toml`), reproducing the
-//! paper's settings (spec/method.md 1-3). Every section is checked strictly
+//! paper's settings (docs/METHOD.md 1-3). Every section is checked strictly
 //! (`deny_unknown_fields`), so a misspelt key is an error, not a silent default.
 //!
 //! ```toml
@@ -13,6 +13,7 @@
 
 use std::path::{Path, PathBuf};
 
+use headstart_buffer_server::config::TieBreak;
 use headstart_envs::minigrid::{ActionOrder, RngKind, SeedRange, Task};
 use headstart_envs::procgen::{DistributionMode, Game};
 use serde::{Deserialize, Serialize};
@@ -94,11 +95,15 @@ pub enum Fill {
     Replicate,
 }
 
+/// The demos table and what fills it. With a dataset its episodes are submitted before
+/// training; without one (the paper's RAPID, stage 1) only the agent's own ranked episodes
+/// fill the table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DemosSection {
     /// Dataset file (`docs/datasets.md`), relative to the working directory.
-    pub dataset: PathBuf,
+    #[serde(default)]
+    pub dataset: Option<PathBuf>,
     /// Low-data runs: use only the first N trajectories (one per level in the paper).
     #[serde(default)]
     pub trajectories: Option<usize>,
@@ -116,6 +121,33 @@ pub struct DemosSection {
     pub w1: f64,
     #[serde(default = "default_w2")]
     pub w2: f64,
+    /// The paper's row-level truncation: the episode at the capacity cut-off may survive
+    /// in part (off: only whole episodes are kept).
+    #[serde(default)]
+    pub row_truncation: bool,
+    /// How near-equal scores are ordered: `newer` (exact ties only) or `longevity` (the
+    /// paper's code: `S - 1e-10 * longevity`).
+    #[serde(default)]
+    pub tie_break: TieBreak,
+}
+
+impl DemosSection {
+    /// The table RAPID runs on when a config has no `[demos]`: the paper's defaults, no
+    /// dataset.
+    pub fn rapid_defaults() -> Self {
+        Self {
+            dataset: None,
+            trajectories: None,
+            capacity: default_capacity(),
+            rank: Rank::default(),
+            fill: Fill::default(),
+            w0: default_w0(),
+            w1: default_w1(),
+            w2: default_w2(),
+            row_truncation: false,
+            tie_break: TieBreak::default(),
+        }
+    }
 }
 
 fn default_capacity() -> usize {
@@ -172,6 +204,18 @@ pub struct LearnerSection {
     /// Seeds parameter init, minibatch shuffles and BC sampling.
     #[serde(default)]
     pub seed: u64,
+    /// Episodes of the BC-only evaluation after pre-training, on env.train_levels and on
+    /// env.test_levels when set (the paper's "BC only" lines; the `pretrain_eval` row of
+    /// metrics.jsonl); 0: none. Only used when pretrain_steps > 0.
+    #[serde(default = "default_pretrain_eval_episodes")]
+    pub pretrain_eval_episodes: usize,
+    /// BeBold intrinsic reward weight (the paper's O2Dlh collection run: 0.005).
+    #[serde(default)]
+    pub bebold: Option<f64>,
+}
+
+fn default_pretrain_eval_episodes() -> usize {
+    100
 }
 
 fn default_bc_batches() -> usize {
@@ -237,6 +281,21 @@ pub enum ConfigError {
 }
 
 impl RunConfig {
+    /// The demos table the run uses: `[demos]`, or the paper's defaults for a concurrent
+    /// run without one (RAPID); None when no BC reads a table.
+    pub fn table(&self) -> Option<DemosSection> {
+        match &self.demos {
+            Some(demos) => Some(demos.clone()),
+            None if self.learner.concurrent => Some(DemosSection::rapid_defaults()),
+            None => None,
+        }
+    }
+
+    /// The offline dataset submitted before training, if any.
+    pub fn dataset(&self) -> Option<&Path> {
+        self.demos.as_ref()?.dataset.as_deref()
+    }
+
     /// Reads, parses and checks a TOML file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let shown = path.display().to_string();
@@ -298,33 +357,37 @@ impl RunConfig {
             return Err("env.max_steps: must be at least 1".into());
         }
         let learner = &self.learner;
-        match &self.demos {
-            None if learner.pretrain_steps > 0 || learner.concurrent => {
+        let dataset = self.demos.as_ref().and_then(|d| d.dataset.as_ref());
+        if learner.pretrain_steps > 0 && dataset.is_none() {
+            return Err("learner.pretrain_steps needs demos.dataset".into());
+        }
+        if let Some(demos) = &self.demos {
+            if demos.dataset.is_none() && demos.trajectories.is_some() {
+                return Err("demos.trajectories needs demos.dataset".into());
+            }
+            if demos.trajectories == Some(0) {
+                return Err("demos.trajectories: must be at least 1".into());
+            }
+            if demos.capacity == 0 {
+                return Err("demos.capacity: must be at least 1".into());
+            }
+            if [demos.w0, demos.w1, demos.w2]
+                .iter()
+                .any(|w| !w.is_finite())
+            {
+                return Err("demos.w0/w1/w2: must be finite".into());
+            }
+            if learner.pretrain_steps == 0 && !learner.concurrent {
                 return Err(
-                    "learner.pretrain_steps / learner.concurrent need a [demos] section".into(),
+                    "[demos] is unused: set learner.pretrain_steps or learner.concurrent".into(),
                 );
             }
-            Some(demos) => {
-                if demos.trajectories == Some(0) {
-                    return Err("demos.trajectories: must be at least 1".into());
-                }
-                if demos.capacity == 0 {
-                    return Err("demos.capacity: must be at least 1".into());
-                }
-                if [demos.w0, demos.w1, demos.w2]
-                    .iter()
-                    .any(|w| !w.is_finite())
-                {
-                    return Err("demos.w0/w1/w2: must be finite".into());
-                }
-                if learner.pretrain_steps == 0 && !learner.concurrent {
-                    return Err(
-                        "[demos] is unused: set learner.pretrain_steps or learner.concurrent"
-                            .into(),
-                    );
-                }
+            if demos.row_truncation && demos.rank != Rank::Rapid {
+                return Err("demos.row_truncation: only the rapid ranking truncates".into());
             }
-            None => {}
+        }
+        if learner.bebold.is_some_and(|c| !(c.is_finite() && c >= 0.0)) {
+            return Err("learner.bebold: a finite weight >= 0".into());
         }
         if learner.bc_batch_size == 0 || learner.steps_per_update == 0 || learner.total_frames == 0
         {
@@ -408,7 +471,24 @@ mod tests {
         assert!(RunConfig::parse(&extra).is_err());
         // Pre-training without demos, unknown tasks, overlapping test levels.
         let pretrain = MINIMAL.replace("[learner]", "[learner]\npretrain_steps = 3000");
-        assert!(RunConfig::parse(&pretrain).unwrap_err().contains("[demos]"));
+        assert!(
+            RunConfig::parse(&pretrain)
+                .unwrap_err()
+                .contains("demos.dataset")
+        );
+        // RAPID: concurrent BC on the agent's own episodes needs no dataset.
+        let rapid = MINIMAL.replace("[learner]", "[learner]\nconcurrent = true");
+        assert!(RunConfig::parse(&rapid).unwrap().table().is_some());
+        let rapid = format!("{rapid}\n[demos]\nrow_truncation = true\ntie_break = \"longevity\"\n");
+        let table = RunConfig::parse(&rapid).unwrap().table().unwrap();
+        assert!(table.row_truncation && table.dataset.is_none());
+        assert_eq!(table.tie_break, TieBreak::Longevity);
+        let subset = rapid.replace("[demos]", "[demos]\ntrajectories = 2");
+        assert!(
+            RunConfig::parse(&subset)
+                .unwrap_err()
+                .contains("demos.dataset")
+        );
         let task = MINIMAL.replace("O1Dlhb", "O9Zzz");
         assert!(RunConfig::parse(&task).unwrap_err().contains("env.task"));
         let overlap = MINIMAL.replace(

@@ -1,4 +1,4 @@
-//! `headstart`: one binary carrying every role and tool (see ARCHITECTURE.md, "Layout").
+//! `headstart`: one binary carrying every role and tool (see docs/ARCHITECTURE.md, "Layout").
 //!
 //! Each subcommand lives in its own module under `cmd/`. Errors are `anyhow` here at the
 //! binary edge; an error whose chain holds a [`cmd::BadInput`] (unknown task, bad seed,
@@ -40,6 +40,12 @@ enum Command {
     /// Run environments directly: replay actions on a level, benchmark stepping.
     #[command(subcommand)]
     Env(cmd::env::EnvCommand),
+    /// The paper's data collection: a RAPID run that exports its demos table as a dataset
+    /// the first time the training return passes each threshold (10/60/90% buffers).
+    Collect(cmd::collect::CollectArgs),
+    /// Play a trained policy (run folder, checkpoint or weights) on a level range: return,
+    /// success rate, episode length, per-level results (`--json`: one JSON object).
+    Eval(cmd::eval::EvalArgs),
     /// The learner role: NextRollout, PPO, BC from the demos table, publish v+1.
     Learner(cmd::learner::LearnerArgs),
     /// Draw `curve.png` (return against frames) from run folders' metrics.jsonl.
@@ -61,6 +67,8 @@ fn main() -> ExitCode {
         Command::Demos(command) => cmd::demos::run(command),
         Command::Learner(args) => cmd::learner::run(args),
         Command::Env(command) => cmd::env::run(command),
+        Command::Collect(args) => cmd::collect::run(args),
+        Command::Eval(args) => cmd::eval::run(args),
         Command::Plot(args) => cmd::plot::run(args),
         Command::Status(args) => cmd::status::run(args),
         Command::Train(args) => cmd::train::run(args),

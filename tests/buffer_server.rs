@@ -304,7 +304,10 @@ fn kill_9_mid_stream_loses_nothing_acknowledged() {
             .await
             .unwrap();
         let mut stream = client
-            .export_demos(ExportDemosRequest { max_episodes: 0 })
+            .export_demos(ExportDemosRequest {
+                max_episodes: 0,
+                ..Default::default()
+            })
             .await
             .unwrap()
             .into_inner();

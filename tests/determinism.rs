@@ -2,8 +2,9 @@
 //! with 2 actors x 2 envs, with 1 actor x 4 envs, and `headstart train --serial` with 4
 //! envs give the same weights after every update, for O1Dlhb with the bundled bot demos,
 //! BC pre-training and concurrent BC on the RAPID demos table that online episodes are
-//! ranked into; another seed gives other weights. Real processes (this executable): the
-//! service spawns a buffer server, `demos submit`, a learner and the actors.
+//! ranked into; another seed gives other weights; 16 global env slots split 1 x 16 ..
+//! 16 x 1 give the serial mode's weights on both transports. Real processes (this
+//! executable): the service spawns a buffer server, `demos submit`, a learner and the actors.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -63,12 +64,14 @@ envs = 2
     path
 }
 
-/// The `weights_sha256` of every update row in `run_dir/metrics.jsonl`.
+/// The `weights_sha256` of every update row in `run_dir/metrics.jsonl` (the BC-only
+/// `pretrain_eval` row before them has none).
 fn weights_sequence(run_dir: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(run_dir.join("metrics.jsonl")).unwrap();
     text.lines()
-        .map(|line| {
-            let row: Value = serde_json::from_str(line).unwrap();
+        .map(|line| serde_json::from_str::<Value>(line).unwrap())
+        .filter(|row| row["event"] != "pretrain_eval")
+        .map(|row| {
             row["weights_sha256"]
                 .as_str()
                 .unwrap_or_else(|| panic!("no weights_sha256 in {row}"))
@@ -88,7 +91,19 @@ fn run(args: &[String]) {
 }
 
 fn service(config: &Path, run_dir: &Path, seed: u64, actors: u64, envs: u64) -> Vec<String> {
-    let args: Vec<String> = vec![
+    service_with(config, run_dir, seed, actors, envs, &[])
+}
+
+/// [`service`] with more arguments (overrides, `--transport`).
+fn service_with(
+    config: &Path,
+    run_dir: &Path,
+    seed: u64,
+    actors: u64,
+    envs: u64,
+    extra: &[&str],
+) -> Vec<String> {
+    let mut args: Vec<String> = vec![
         config.display().to_string(),
         "--run-dir".into(),
         run_dir.display().to_string(),
@@ -97,17 +112,29 @@ fn service(config: &Path, run_dir: &Path, seed: u64, actors: u64, envs: u64) -> 
         format!("actors.count={actors}"),
         format!("actors.envs={envs}"),
     ];
+    args.extend(extra.iter().map(|s| s.to_string()));
     run(&args);
     weights_sequence(run_dir)
 }
 
 fn serial(run_dir: &Path, seed: u64, extra: &[&str]) -> Vec<String> {
+    serial_with(run_dir, seed, 4, STEPS_PER_UPDATE, extra)
+}
+
+/// [`serial`] with `envs` env slots and `steps_per_update` frames an update.
+fn serial_with(
+    run_dir: &Path,
+    seed: u64,
+    envs: u64,
+    steps_per_update: u64,
+    extra: &[&str],
+) -> Vec<String> {
     let mut args: Vec<String> = [
         "--serial",
         "--task",
         "O1Dlhb",
         "--envs",
-        "4",
+        &envs.to_string(),
         "--pretrain-steps",
         &PRETRAIN_STEPS.to_string(),
         "--bc-batches",
@@ -115,7 +142,7 @@ fn serial(run_dir: &Path, seed: u64, extra: &[&str]) -> Vec<String> {
         "--bc-batch-size",
         "256",
         "--steps-per-update",
-        &STEPS_PER_UPDATE.to_string(),
+        &steps_per_update.to_string(),
         "--num-train-levels",
         "10000",
         "--seed",
@@ -134,7 +161,7 @@ fn serial(run_dir: &Path, seed: u64, extra: &[&str]) -> Vec<String> {
     if !extra.contains(&"--max-steps") {
         args.extend([
             "--max-steps".into(),
-            (STEPS_PER_UPDATE * UPDATES).to_string(),
+            (steps_per_update * UPDATES).to_string(),
         ]);
     }
     run(&args);
@@ -155,6 +182,42 @@ fn service_with_any_actor_split_matches_serial_with_bc_on_the_rapid_table() {
     assert_eq!(reseeded.len() as u64, UPDATES);
     for (a, b) in two_actors.iter().zip(&reseeded) {
         assert_ne!(a, b, "seed 5 and seed 6 gave the same weights");
+    }
+}
+
+/// 16 global env slots as 1 x 16, 2 x 8, 4 x 4, 8 x 2 and 16 x 1 actors x envs, on both
+/// transports, give one weights column, the serial mode's with 16 envs. Issue 18: the
+/// actors' MLP inference ran each actor's envs as one batch, and `gemm` picks its kernel by
+/// the product's shape (up to 4 rows x 64 units: dot products; more: the packed
+/// micro-kernel), which round differently, so 1 x 16 and 2 x 8 gave one column and 4 x 4
+/// and 8 x 2 another from the first update on. 4 updates of 2,048 frames (128 steps a
+/// slot): the first episodes time out in update 3 and are ranked into the table before
+/// its BC.
+#[test]
+fn sixteen_slots_give_the_same_weights_for_every_actor_split_on_both_transports() {
+    const STEPS: u64 = 2048;
+    let dir = scratch("sixteen");
+    let config = write_config(&dir);
+    let steps = format!("learner.steps_per_update={STEPS}");
+    let frames = format!("learner.total_frames={}", STEPS * UPDATES);
+    let want = serial_with(&dir.join("serial"), 7, 16, STEPS, &[]);
+    assert_eq!(want.len() as u64, UPDATES);
+    for transport in ["shm", "grpc"] {
+        for actors in [1, 2, 4, 8, 16] {
+            let envs = 16 / actors;
+            let got = service_with(
+                &config,
+                &dir.join(format!("{transport}-{actors}x{envs}")),
+                7,
+                actors,
+                envs,
+                &[&steps, &frames, "--transport", transport],
+            );
+            assert_eq!(
+                got, want,
+                "{actors} x {envs} envs over {transport} vs --serial --envs 16"
+            );
+        }
     }
 }
 

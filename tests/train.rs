@@ -71,7 +71,13 @@ fn a_run_to_total_frames_leaves_its_folder_and_no_process() {
         assert_eq!(row["chunks"], 2, "{row}");
         assert!(row["actors_alive"].as_u64().unwrap() <= 2);
         assert!(row["demos_rows"].is_u64());
-        assert!(row["return_mean100"].is_f64());
+        // A mean only over a full window of 100 finished episodes.
+        let in_window = row["episodes_in_window"].as_u64().unwrap();
+        assert_eq!(row["return_mean100"].is_f64(), in_window == 100, "{row}");
+        assert!(
+            row["episodes_total"].as_u64().unwrap() >= in_window,
+            "{row}"
+        );
     }
     let png = std::fs::read(run_dir.join("curve.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
@@ -94,7 +100,9 @@ fn a_run_to_total_frames_leaves_its_folder_and_no_process() {
         .unwrap();
     assert!(out.status.success(), "{out:?}");
     let printed: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(printed["points"], 8);
+    // One point per row with a full window (none in this short run).
+    let full = rows.iter().filter(|r| r["return_mean100"].is_f64()).count();
+    assert_eq!(printed["points"], full as u64);
     let png = std::fs::read(run_dir.join("curve.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     let out = Command::new(EXE)
@@ -151,9 +159,21 @@ fn a_killed_actor_is_restarted_and_training_goes_on_until_sigterm() {
         .unwrap();
     assert!(status.status.success());
     let status: Value = serde_json::from_slice(&status.stdout).unwrap();
-    for key in ["frames", "version", "return_mean100", "actors_alive"] {
+    for key in [
+        "frames",
+        "version",
+        "actors_alive",
+        "episodes_in_window",
+        "episodes_total",
+    ] {
         assert!(status[key].is_number(), "{key} in {status}");
     }
+    let in_window = status["episodes_in_window"].as_u64().unwrap();
+    assert_eq!(
+        status["return_mean100"].is_number(),
+        in_window == 100,
+        "{status}"
+    );
     assert!(status["version"].as_u64().unwrap() >= 6, "{status}");
 
     train.signal(libc::SIGTERM);
@@ -241,4 +261,63 @@ fn ppo_only_runs_are_bit_identical_across_actor_splits() {
     assert_eq!(first, split);
     let reseeded = weights_sequence(&config, &dir.join("d"), &["actors.seed=9"]);
     assert_ne!(first[1..], reseeded[1..]);
+}
+
+/// The default job's first 20 updates without pre-training (random-policy O1Dlhb episodes
+/// run to their 288-step limit, so the window fills only after ~14 updates).
+fn window_run(run_dir: &Path, extra: &[&str]) -> (Value, Vec<Value>) {
+    let mut args = vec![
+        "learner.pretrain_steps=0",
+        "learner.total_frames=40960",
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let mut train = Train::spawn(&args);
+    let stopped = train.until("stopped");
+    assert!(train.child.wait().unwrap().success());
+    (stopped, read_rows(&run_dir.join("metrics.jsonl")))
+}
+
+/// `return_mean100` is null until 100 training episodes have finished, so a target the
+/// first few (short, lucky) episodes would meet cannot stop a run; the window's columns
+/// repeat run to run in sync mode.
+#[test]
+fn a_run_stops_only_on_a_full_window_and_its_window_repeats() {
+    let dir = scratch("window");
+    // Any full window meets a target of 0: the run stops at the first one, not before.
+    let (stopped, rows) = window_run(&dir.join("target"), &["--target-return", "0"]);
+    assert_eq!(stopped["reason"], "target_return", "{stopped}");
+    let (last, before) = rows.split_last().unwrap();
+    assert_eq!(last["episodes_in_window"], 100, "{last}");
+    assert!(last["return_mean100"].is_f64(), "{last}");
+    assert!(
+        !before.is_empty(),
+        "the first update cannot hold 100 finished episodes"
+    );
+    for row in before {
+        assert!(row["return_mean100"].is_null(), "{row}");
+        assert!(row["episodes_in_window"].as_u64().unwrap() < 100, "{row}");
+    }
+    assert_eq!(stopped["episodes_in_window"], 100, "{stopped}");
+
+    let columns = |rows: &[Value]| -> Vec<(Value, Value, Value)> {
+        rows.iter()
+            .map(|r| {
+                (
+                    r["return_mean100"].clone(),
+                    r["episodes_in_window"].clone(),
+                    r["episodes_total"].clone(),
+                )
+            })
+            .collect()
+    };
+    let (_, first) = window_run(&dir.join("a"), &["--target-return", "5"]);
+    let (_, second) = window_run(&dir.join("b"), &["--target-return", "5"]);
+    assert_eq!(first.len(), 20);
+    assert!(
+        first.last().unwrap()["return_mean100"].is_f64(),
+        "the window filled"
+    );
+    assert_eq!(columns(&first), columns(&second));
 }

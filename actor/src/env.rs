@@ -2,11 +2,11 @@
 //! `libenv.so`.
 
 use headstart_envs::VecEnv;
-use headstart_envs::minigrid::{self, MiniGridVecEnv, RngKind, Task, VecEnvConfig};
+use headstart_envs::minigrid::{self, MiniGridVecEnv, RngKind, SeedRange, Task, VecEnvConfig};
 use headstart_envs::procgen::{Game, ProcgenOptions, ProcgenVecEnv};
 use headstart_proto::v1::{ActionOrder as WireActionOrder, RngBackend};
 
-use crate::config::ActorConfig;
+use crate::config::{ActorConfig, Role};
 use crate::error::ActorError;
 use crate::slots::EnvInfo;
 
@@ -64,6 +64,22 @@ pub fn build_env(config: &ActorConfig) -> Result<(BoxedEnv, EnvInfo), ActorError
         obs_shape: shape(env.obs_shape()),
     };
     Ok((Box::new(env), info))
+}
+
+/// A one-slot env of `config`'s task and env settings that plays `level` in every episode
+/// (MiniGrid: a level range of that one seed; Procgen: `start_level = level`,
+/// `num_levels = 1`), for evaluations that fix each episode's level
+/// ([`crate::evaluate::evaluate_levels`]). `config`'s envs, slots and role do not matter.
+pub fn build_level_env(config: &ActorConfig, level: u64) -> Result<BoxedEnv, ActorError> {
+    let mut one = config.clone();
+    one.num_envs = 1;
+    one.first_slot = Some(0);
+    one.train_levels = SeedRange::new(level, 1)?;
+    one.role = Role::Rollout {
+        steps: 1,
+        max_rollouts: None,
+    };
+    Ok(build_env(&one)?.0)
 }
 
 fn shape(dims: &[usize]) -> Vec<u32> {

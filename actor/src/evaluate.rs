@@ -1,10 +1,18 @@
 //! The evaluator core: play a fixed number of episodes per env slot on held-out test levels
 //! and report the mean return and the success rate (pure, synchronous, no network).
+//!
+//! Two ways to play: [`evaluate`] (the evaluator role) resets one vector env and lets its
+//! level sampler pick every episode's level; [`evaluate_levels`] (`headstart eval`, the
+//! learner's BC-only evaluation) plays episode `i` on a level the caller fixes, from its own
+//! generator, sampled or greedy, so its results do not depend on how many run at once.
 
 use headstart_envs::VecEnv;
+use headstart_envs::minigrid::SeedRange;
+use headstart_policy::eval_slot_rng;
 use rand_pcg::Pcg64;
 use serde::Serialize;
 
+use crate::env::BoxedEnv;
 use crate::error::ActorError;
 use crate::policy::Policy;
 
@@ -18,6 +26,42 @@ pub struct Evaluation {
     pub mean_length: f64,
     /// Level of every counted episode, slot by slot.
     pub levels: Vec<u64>,
+}
+
+/// One counted episode.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EpisodeResult {
+    /// The level it was played on.
+    pub level: u64,
+    pub episode_return: f64,
+    pub success: bool,
+    pub length: u32,
+}
+
+impl Evaluation {
+    /// The summary of `episodes`, in their order, played by policy `policy_version` (means
+    /// are NaN when there are none).
+    pub fn of(policy_version: u64, episodes: &[EpisodeResult]) -> Self {
+        let count = episodes.len() as f64;
+        Self {
+            policy_version,
+            episodes: episodes.len(),
+            mean_return: episodes.iter().map(|r| r.episode_return).sum::<f64>() / count,
+            success_rate: episodes.iter().filter(|r| r.success).count() as f64 / count,
+            mean_length: episodes.iter().map(|r| f64::from(r.length)).sum::<f64>() / count,
+            levels: episodes.iter().map(|r| r.level).collect(),
+        }
+    }
+}
+
+/// How an evaluation picks its actions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ActionChoice {
+    /// Drawn from the policy (the stochastic policy, as the paper evaluates it).
+    #[default]
+    Sampled,
+    /// The most likely action (ties: the lowest index).
+    Greedy,
 }
 
 /// Resets `env` and plays until every slot has finished `episodes_per_slot` episodes (later
@@ -38,7 +82,7 @@ pub fn evaluate(
     policy.check_fits(env.obs_shape().iter().product(), env.num_actions())?;
     env.reset()?;
     let mut done = vec![0usize; n];
-    let mut per_slot: Vec<Vec<(f64, bool, u32, u64)>> = vec![Vec::new(); n];
+    let mut per_slot: Vec<Vec<EpisodeResult>> = vec![Vec::new(); n];
     while done.iter().any(|&d| d < episodes_per_slot) {
         let act = policy.act(env.observations(), rngs)?;
         env.step(&act.actions)?;
@@ -46,24 +90,120 @@ pub fn evaluate(
         // The env reports finished episodes in slot order, one per slot that ended.
         for (e, record) in ended.zip(env.finished_episodes()) {
             if done[e] < episodes_per_slot {
-                per_slot[e].push((
-                    record.episode_return,
-                    record.success,
-                    record.length,
-                    record.level_seed,
-                ));
+                per_slot[e].push(EpisodeResult {
+                    level: record.level_seed,
+                    episode_return: record.episode_return,
+                    success: record.success,
+                    length: record.length,
+                });
             }
             done[e] += 1;
         }
     }
     let all: Vec<_> = per_slot.into_iter().flatten().collect();
-    let count = all.len() as f64;
-    Ok(Evaluation {
-        policy_version: policy.version(),
-        episodes: all.len(),
-        mean_return: all.iter().map(|r| r.0).sum::<f64>() / count,
-        success_rate: all.iter().filter(|r| r.1).count() as f64 / count,
-        mean_length: all.iter().map(|r| f64::from(r.2)).sum::<f64>() / count,
-        levels: all.iter().map(|r| r.3).collect(),
-    })
+    Ok(Evaluation::of(policy.version(), &all))
+}
+
+/// The level of episode `episode` when episodes are spread over `levels`: `start + (episode
+/// mod count)`, so `count` or more episodes play every level of the range, and fewer play
+/// its first levels.
+pub fn episode_level(levels: SeedRange, episode: usize) -> u64 {
+    levels.start + (episode as u64) % levels.count
+}
+
+/// The levels of `episodes` episodes spread over `levels` ([`episode_level`]).
+pub fn spread_levels(levels: SeedRange, episodes: usize) -> Vec<u64> {
+    (0..episodes).map(|i| episode_level(levels, i)).collect()
+}
+
+/// Plays episode `i` on level `levels[i]` for every `i`, up to `parallel` episodes at once
+/// (one forward pass over all of them per step), and returns every episode's result in
+/// episode order. `level_env(level)` builds a one-slot env that plays only `level`
+/// ([`crate::env::build_level_env`]); a fresh one per episode. Sampled actions of episode
+/// `i` come from `eval_slot_rng(seed, i)`, so an episode's result depends on the policy, its
+/// level, the seed and the choice of actions, not on the episodes played beside it (up to
+/// the rounding of a batched forward pass).
+pub fn evaluate_levels(
+    policy: &Policy,
+    levels: &[u64],
+    parallel: usize,
+    seed: u64,
+    choice: ActionChoice,
+    mut level_env: impl FnMut(u64) -> Result<BoxedEnv, ActorError>,
+) -> Result<Vec<EpisodeResult>, ActorError> {
+    if levels.is_empty() || parallel == 0 || u32::try_from(levels.len()).is_err() {
+        return Err(ActorError::Config(format!(
+            "evaluation of {} episodes, {parallel} at a time",
+            levels.len()
+        )));
+    }
+    /// An episode being played: its index and its env.
+    struct Running {
+        episode: usize,
+        env: BoxedEnv,
+    }
+    let mut start = |episode: usize| -> Result<(Running, Pcg64), ActorError> {
+        let mut env = level_env(levels[episode])?;
+        if env.num_envs() != 1 {
+            return Err(ActorError::Internal(format!(
+                "a level env has {} slots, not 1",
+                env.num_envs()
+            )));
+        }
+        policy.check_fits(env.obs_shape().iter().product(), env.num_actions())?;
+        env.reset()?;
+        let rng = eval_slot_rng(seed, episode as u32);
+        Ok((Running { episode, env }, rng))
+    };
+    let mut results: Vec<Option<EpisodeResult>> = vec![None; levels.len()];
+    let mut running = Vec::with_capacity(parallel);
+    let mut rngs = Vec::with_capacity(parallel);
+    let mut next = 0;
+    while running.len() < parallel && next < levels.len() {
+        let (slot, rng) = start(next)?;
+        running.push(slot);
+        rngs.push(rng);
+        next += 1;
+    }
+    let mut obs = Vec::new();
+    while !running.is_empty() {
+        obs.clear();
+        for slot in &running {
+            obs.extend_from_slice(slot.env.observations());
+        }
+        let act = match choice {
+            ActionChoice::Sampled => policy.act(&obs, &mut rngs)?,
+            ActionChoice::Greedy => policy.act_greedy(&obs)?,
+        };
+        let mut ended = Vec::new();
+        for (e, slot) in running.iter_mut().enumerate() {
+            slot.env.step(&act.actions[e..e + 1])?;
+            if let Some(record) = slot.env.finished_episodes().first() {
+                results[slot.episode] = Some(EpisodeResult {
+                    level: levels[slot.episode],
+                    episode_return: record.episode_return,
+                    success: record.success,
+                    length: record.length,
+                });
+                ended.push(e);
+            }
+        }
+        // Finished slots take the next episode in place, or leave (from the back, so the
+        // indices still hold).
+        for &e in ended.iter().rev() {
+            if next < levels.len() {
+                let (slot, rng) = start(next)?;
+                running[e] = slot;
+                rngs[e] = rng;
+                next += 1;
+            } else {
+                running.remove(e);
+                rngs.remove(e);
+            }
+        }
+    }
+    Ok(results
+        .into_iter()
+        .map(|r| r.expect("every episode was played to its end"))
+        .collect())
 }

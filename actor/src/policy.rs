@@ -67,6 +67,12 @@ impl Policy {
         Ok(self.network.act_per_slot(obs, rngs)?)
     }
 
+    /// One forward pass over the slot-major batch `obs`, then every row's most likely action
+    /// (the greedy policy; evaluations only).
+    pub fn act_greedy(&self, obs: &[u8]) -> Result<Act, ActorError> {
+        Ok(self.network.act_greedy(obs)?)
+    }
+
     /// V(s) of every observation in the slot-major batch `obs`.
     pub fn values(&self, obs: &[u8]) -> Result<Vec<f32>, ActorError> {
         Ok(self.network.values(obs)?)

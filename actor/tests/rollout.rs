@@ -110,7 +110,15 @@ fn chunk_has_the_declared_shape_and_the_critic_values() {
             .values
             .to_vec1()
             .unwrap();
-        assert_eq!(&c.values[t * 4..(t + 1) * 4], v.as_slice(), "step {t}");
+        let recorded = &c.values[t * 4..(t + 1) * 4];
+        // The actor's own inference path exactly, candle's graph to rounding.
+        assert_eq!(recorded, policy.values(obs).unwrap().as_slice(), "step {t}");
+        for (a, b) in recorded.iter().zip(&v) {
+            assert!(
+                (a - b).abs() <= 1e-5 * b.abs().max(1.0),
+                "step {t}: {a} vs {b}"
+            );
+        }
     }
     // Bootstrap values are the critic on the observation after the last step.
     assert_eq!(

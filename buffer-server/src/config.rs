@@ -1,5 +1,5 @@
 //! Server configuration: a TOML file (`--config F`), every field optional with the paper's
-//! values as defaults (spec/method.md 1.1-1.2).
+//! values as defaults (docs/METHOD.md 1.1-1.2).
 
 use std::path::Path;
 
@@ -42,6 +42,20 @@ pub enum FillPolicy {
     Replicate,
 }
 
+/// How the rapid ranking orders episodes of (nearly) equal score.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum TieBreak {
+    /// Exactly equal scores: the newer episode wins; scores are otherwise untouched.
+    #[default]
+    Newer,
+    /// The paper's code (`sort_and_drop`): rank by `S - 1e-10 * longevity`, where longevity
+    /// counts the episodes inserted since a row entered. Old episodes lose up to 1e-10 per
+    /// later insertion, so after 10^5-10^6 insertions the term is as large as the w2 global
+    /// bonus differences and can reorder scores that are not equal.
+    Longevity,
+}
+
 /// The demos table.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -60,6 +74,8 @@ pub struct DemosConfig {
     /// The paper's row-level truncation: the episode at the cut-off may survive partially
     /// (its first steps are kept). Off: only whole episodes are kept.
     pub row_truncation: bool,
+    /// Rapid mode: how near-equal scores are ordered.
+    pub tie_break: TieBreak,
     /// Seeds the replication draws.
     pub seed: u64,
 }
@@ -75,6 +91,7 @@ impl Default for DemosConfig {
             offline: OfflinePolicy::Ranked,
             fill: FillPolicy::AlmostEmpty,
             row_truncation: false,
+            tie_break: TieBreak::Newer,
             seed: 0,
         }
     }

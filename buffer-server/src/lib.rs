@@ -1,4 +1,4 @@
-//! headstart's buffer server (ARCHITECTURE.md, "The cycle"): the rendezvous of actors and
+//! headstart's buffer server (docs/ARCHITECTURE.md, "The cycle"): the rendezvous of actors and
 //! learner. Three tables behind one tonic service:
 //!
 //! - `rollouts` ([`rollouts`]): on-policy chunks by policy version, sync or async;
@@ -7,8 +7,9 @@
 //! - `weights` ([`weights`]): the latest policy, streamed to every actor;
 //! - the actors' liveness and frames from their heartbeats ([`roster`]).
 //!
-//! [`server::run`] serves them over gRPC (plus health and reflection) and, optionally,
-//! takes bulk uplinks over shared memory ([`shm`]).
+//! [`server::prepare`] restores them from the data directory and binds the optional bulk
+//! uplink over shared memory ([`shm`]); [`server::serve`] serves them over gRPC (plus health
+//! and reflection) until shutdown.
 
 pub mod auth;
 pub use headstart_proto::client;

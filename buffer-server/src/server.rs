@@ -19,7 +19,7 @@ use crate::service::{BufferService, Shared};
 use crate::store::{DemoStore, Recovery};
 use crate::validate::Validator;
 
-/// What `run` needs besides the listener.
+/// What [`prepare`] needs (the listener goes to [`serve`]).
 #[derive(Debug, Clone)]
 pub struct ServerOptions {
     pub data_dir: PathBuf,

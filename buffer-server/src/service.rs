@@ -1,6 +1,5 @@
 //! The `headstart.v1.BufferServer` gRPC service over the shared tables.
 
-use std::collections::VecDeque;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -14,6 +13,7 @@ use headstart_proto::v1::{
     RolloutChunk, SampleDemosRequest, SnapshotReply, SnapshotRequest, StatsReply, StatsRequest,
     SubmitAck, WatchWeightsRequest, WeightsChunk,
 };
+use headstart_proto::window::ReturnWindow;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_util::sync::CancellationToken;
@@ -39,7 +39,8 @@ pub struct Shared {
     pub rollouts: RolloutQueue,
     pub weights: WeightsTable,
     actors: Mutex<Roster>,
-    online_returns: Mutex<VecDeque<f64>>,
+    /// The last 100 finished online training episodes (`return_mean100`).
+    online_returns: Mutex<ReturnWindow>,
     /// The evaluator's report of the newest policy version (ReportEvaluation); not durable:
     /// the evaluator reports again after the next version.
     latest_evaluation: Mutex<Option<EvaluationReport>>,
@@ -59,7 +60,7 @@ impl Shared {
             store,
             weights: WeightsTable::default(),
             actors: Mutex::new(Roster::default()),
-            online_returns: Mutex::new(VecDeque::with_capacity(100)),
+            online_returns: Mutex::new(ReturnWindow::default()),
             latest_evaluation: Mutex::new(None),
             accepted_episodes: AtomicU64::new(0),
             uplink,
@@ -90,10 +91,9 @@ impl Shared {
     fn record_returns(&self, returns: Vec<f64>) {
         let mut recent = self.online_returns.lock().expect("returns lock");
         for r in returns {
-            if recent.len() == 100 {
-                recent.pop_front();
-            }
-            recent.push_back(r);
+            // Every task here rewards only success (MiniGrid's 1 - 0.9 t/t_max, Procgen's
+            // level-complete bonus), so a positive return is a success.
+            recent.push(r, r > 0.0);
         }
     }
 
@@ -398,13 +398,9 @@ impl BufferServer for BufferService {
             let actors = self.shared.actors.lock().expect("actors lock");
             (actors.alive(timeout, Instant::now()), actors.frames())
         };
-        let return_mean100 = {
+        let (return_mean100, episodes_in_window, episodes_total) = {
             let recent = self.shared.online_returns.lock().expect("returns lock");
-            if recent.is_empty() {
-                0.0
-            } else {
-                recent.iter().sum::<f64>() / recent.len() as f64
-            }
+            (recent.mean_return(), recent.len() as u64, recent.total)
         };
         Ok(Response::new(StatsReply {
             demo_episodes: demos.episodes,
@@ -418,6 +414,8 @@ impl BufferServer for BufferService {
             frames,
             actors_alive: alive,
             return_mean100,
+            episodes_in_window,
+            episodes_total,
             distinct_observations: demos.distinct_observations,
             weights_served: self.shared.weights.latest().is_some(),
             latest_evaluation: *self
@@ -450,13 +448,15 @@ impl BufferServer for BufferService {
         &self,
         request: Request<ExportDemosRequest>,
     ) -> Result<Response<Self::ExportDemosStream>, Status> {
-        let max = match request.into_inner().max_episodes {
+        let request = request.into_inner();
+        let max = match request.max_episodes {
             0 => usize::MAX,
             n => n as usize,
         };
         let episodes: Vec<Result<Episode, Status>> = self.shared.store.with_table(|table| {
             table
                 .episodes()
+                .filter(|(_, s)| !request.complete_only || s.kept_rows == s.profile.steps)
                 .take(max)
                 .map(|(_, s)| Ok(DemoTable::export(s)))
                 .collect()

@@ -4,7 +4,7 @@
 mod common;
 
 use common::episode;
-use headstart_buffer_server::config::{DemosConfig, FillPolicy, OfflinePolicy, RankMode};
+use headstart_buffer_server::config::{DemosConfig, FillPolicy, OfflinePolicy, RankMode, TieBreak};
 use headstart_buffer_server::demos::{DemoTable, Origin, TableError};
 
 fn table(capacity: usize, mode: RankMode) -> DemoTable {
@@ -286,4 +286,30 @@ fn restore_gives_back_the_same_table() {
             .collect::<Vec<_>>()
     };
     assert_eq!(scores(&copy), scores(&t));
+}
+
+/// The paper's `S - 1e-10 * longevity` ranking against the exact one: an episode scored
+/// 2^-24 below an older one, 1,001 insertions later, outranks it only under `longevity`.
+#[test]
+fn the_longevity_tie_break_lets_a_slightly_lower_newer_episode_win() {
+    let run = |tie_break| {
+        let mut t = DemoTable::new(DemosConfig {
+            capacity: 1,
+            w1: 0.0,
+            w2: 0.0,
+            tie_break,
+            ..DemosConfig::default()
+        });
+        t.insert(vec![episode(0, &[1], 1.0)], Origin::Online);
+        for filler in 0..1000 {
+            t.insert(vec![episode(1, &[2], 0.0)], Origin::Online);
+            assert_eq!(t.rows(), 1, "filler {filler}");
+        }
+        let slightly_lower = 1.0 - f32::EPSILON / 2.0;
+        t.insert(vec![episode(2, &[3], slightly_lower)], Origin::Online);
+        t.check_invariants().unwrap();
+        held(&t)
+    };
+    assert_eq!(run(TieBreak::Newer), [(0, 1)]);
+    assert_eq!(run(TieBreak::Longevity), [(2, 1)]);
 }

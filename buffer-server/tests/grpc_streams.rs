@@ -324,9 +324,10 @@ async fn sync_mode_return_window_does_not_depend_on_arrival_order() {
         for actor in [first, 1 - first] {
             client.submit_episodes(batch(actor)).await.unwrap();
         }
+        let staged = stats(client).await;
         assert_eq!(
-            stats(client).await.return_mean100,
-            0.0,
+            (staged.return_mean100, staged.episodes_in_window),
+            (None, 0),
             "staged episodes count at their commit"
         );
         // The learner takes version 1's batch (none came: it times out), which commits.
@@ -340,7 +341,8 @@ async fn sync_mode_return_window_does_not_depend_on_arrival_order() {
             .unwrap();
         let after = stats(client).await;
         assert_eq!(after.demo_episodes, 160);
-        means.push(after.return_mean100);
+        assert_eq!((after.episodes_in_window, after.episodes_total), (100, 160));
+        means.push(after.return_mean100.expect("a full window"));
         server.stop().await;
     }
     assert!(means[0] > 0.0, "{means:?}");

@@ -10,7 +10,7 @@ use headstart_envs::procgen::{
 use procgen_support::{Run, library};
 
 /// The limits in game.cpp and the games' constructors, read back from each game's own
-/// serialized state. (spec/procgen.md lists jumper as 2000: that is its memory-mode limit;
+/// serialized state. (docs/PROCGEN.md lists jumper as 2000: that is its memory-mode limit;
 /// procgen's Python env, stepped with no-ops, ends jumper episodes at 1000 easy, 2000 memory.)
 #[test]
 fn procgen_time_limits_are_read_from_the_games() {

@@ -5,7 +5,7 @@ mod procgen_support;
 use headstart_envs::procgen::LibraryLocation;
 use sha2::{Digest, Sha256};
 
-/// sha256 of `procgen/data/prebuilt/libenv.so` in procgen-mirror 0.10.7 (spec/procgen.md §6).
+/// sha256 of `procgen/data/prebuilt/libenv.so` in procgen-mirror 0.10.7 (docs/PROCGEN.md §6).
 const PINNED_LIBENV_SHA256: &str =
     "4ce4e3d8e4dcae5a112bfcd6f8ee910ab7a2183a1230f0cbec38502fb5e1b0e2";
 

@@ -1,5 +1,5 @@
 //! Behaviour cloning: cross-entropy of the demonstrated action under the current policy, on
-//! rows sampled uniformly with replacement (spec/method.md 1.3).
+//! rows sampled uniformly with replacement (docs/METHOD.md 1.3).
 
 use candle_core::{D, Tensor};
 use candle_nn::ops::log_softmax;

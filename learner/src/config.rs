@@ -1,4 +1,4 @@
-//! Hyperparameters, with the paper's Table A values as presets (spec/method.md 2.4).
+//! Hyperparameters, with the paper's Table A values as presets (docs/METHOD.md 2.4).
 
 use serde::{Deserialize, Serialize};
 

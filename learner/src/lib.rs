@@ -6,6 +6,7 @@
 
 pub mod adam;
 pub mod bc;
+pub mod bebold;
 pub mod checkpoint;
 pub mod config;
 pub mod error;

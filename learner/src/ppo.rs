@@ -83,7 +83,7 @@ pub fn ppo_loss(net: &Network, mb: &Minibatch, cfg: &PpoConfig) -> Result<PpoLos
 
     // Value loss with elementwise clipping (baselines/CleanRL): the clipped prediction stays
     // within +-clip of the old value; take the larger squared error per row, then 0.5 * mean.
-    // (The paper's code takes the max of the two batch means instead: spec/method.md 6.8.)
+    // (The paper's code takes the max of the two batch means instead: docs/METHOD.md 6.8.)
     let values = out.values;
     let unclipped = (&values - &mb.returns)?.sqr()?;
     let v_clipped = (&mb.old_values + (&values - &mb.old_values)?.clamp(-cfg.clip, cfg.clip)?)?;

@@ -33,8 +33,9 @@ use serde::{Deserialize, Serialize};
 use crate::bc::{DemoBuffer, FinishedEpisode, SeededSteps};
 use crate::error::LearnerError;
 use crate::learner::{Learner, LearnerConfig};
-use crate::metrics::{EpisodeWindow, MetricsRow, finite};
+use crate::metrics::{MetricsRow, finite, push_episode};
 use crate::rollout::Rollout;
+use headstart_proto::window::ReturnWindow;
 
 /// Serial-mode settings beyond the learner's own.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -51,7 +52,7 @@ struct SerialState {
     serial: SerialConfig,
     /// Each slot's action generator, as its own JSON (a `Pcg64` holds u128s).
     slot_rngs: Vec<String>,
-    window: EpisodeWindow,
+    window: ReturnWindow,
     wall_s: f64,
     pretrained: bool,
 }
@@ -122,7 +123,7 @@ pub struct SerialRun<E: VecEnv> {
     /// Slot `e` samples its actions from `slot_rng(seed, e)` (so BC/shuffles do not shift it).
     slot_rngs: Vec<Pcg64>,
     episodes: SlotEpisodes,
-    window: EpisodeWindow,
+    window: ReturnWindow,
     /// Every action sent to the env, in order (for exact resume by replay).
     action_log: Vec<u8>,
     pretrained: bool,
@@ -146,7 +147,7 @@ impl<E: VecEnv> SerialRun<E> {
             learner,
             env,
             slot_rngs,
-            window: EpisodeWindow::new(100),
+            window: ReturnWindow::default(),
             action_log: Vec::new(),
             pretrained: false,
             wall_offset: 0.0,
@@ -167,7 +168,7 @@ impl<E: VecEnv> SerialRun<E> {
         self.config.max_frames = max_frames;
     }
 
-    pub fn window(&self) -> &EpisodeWindow {
+    pub fn window(&self) -> &ReturnWindow {
         &self.window
     }
 
@@ -216,7 +217,7 @@ impl<E: VecEnv> SerialRun<E> {
         let rollout = self.collect(num_steps, &mut finished, &mut records)?;
         self.action_log.extend_from_slice(&rollout.actions);
         for ep in &records {
-            self.window.push(ep);
+            push_episode(&mut self.window, ep);
         }
         // The server commits version v's episodes when the learner takes version v's batch,
         // so they are in the table before this update's BC samples.
@@ -238,6 +239,7 @@ impl<E: VecEnv> SerialRun<E> {
             updates: c.updates,
             return_mean100: self.window.mean_return(),
             success_rate100: self.window.success_rate(),
+            episodes_in_window: self.window.len() as u64,
             fps: rollout.len() as f64 / t0.elapsed().as_secs_f64(),
             policy_loss: stats.policy_loss,
             value_loss: stats.value_loss,
@@ -247,7 +249,7 @@ impl<E: VecEnv> SerialRun<E> {
             explained_variance: finite(stats.explained_variance),
             bc_loss,
             wall_s: self.wall_offset + self.started.elapsed().as_secs_f64(),
-            episodes: self.window.total,
+            episodes_total: self.window.total,
         })
     }
 

@@ -49,9 +49,9 @@ fn bc_pretraining_gives_o1dlhb_a_clearly_nonzero_initial_return() {
         pretrain_steps: 3_000,
         bc_batches: 0,
     };
-    // 16 envs x 1024 steps: every env finishes several episodes (time limit 288), so slow
-    // and failed episodes are counted too, not only the quick successes.
-    let config = common::serial_config(0, 1e-4, 16_384, 16_384, bc);
+    // 16 envs x 2048 steps: every env finishes at least 7 episodes (time limit 288), so the
+    // 100-episode window is full and slow, failed episodes are counted too.
+    let config = common::serial_config(0, 1e-4, 32_768, 32_768, bc);
     let mut run =
         SerialRun::new(config, common::minigrid_env("O1Dlhb", 16, 0), &Device::Cpu).unwrap();
     let loss = run.pretrain(Some(&mut demos)).unwrap().unwrap();
@@ -67,7 +67,7 @@ fn bc_pretraining_gives_o1dlhb_a_clearly_nonzero_initial_return() {
     eprintln!(
         "frame-0 policy: return_mean100 {ret:.3}, success {:.2} over {} episodes ({:.1}s)",
         row.success_rate100.unwrap(),
-        row.episodes,
+        row.episodes_total,
         t0.elapsed().as_secs_f64()
     );
     assert!(ret > 0.2, "initial return {ret} is not clearly above zero");
@@ -76,8 +76,8 @@ fn bc_pretraining_gives_o1dlhb_a_clearly_nonzero_initial_return() {
     let config = common::serial_config(
         0,
         1e-4,
-        16_384,
-        16_384,
+        32_768,
+        32_768,
         BcConfig {
             bc_batches: 0,
             ..BcConfig::default()

@@ -29,7 +29,7 @@ pub mod weights;
 pub use error::PolicyError;
 pub use network::{Act, Network, NetworkOutput};
 pub use params::Params;
-pub use sampling::{ActionSample, sample_actions};
+pub use sampling::{ActionSample, greedy_actions, sample_actions};
 pub use slot_rng::{eval_slot_rng, slot_rng};
 pub use spec::{Init, ModelSpec, ParamGroup, ParamSpec};
 pub use weights::{LoadedWeights, WEIGHTS_FORMAT_VERSION, decode_weights, encode_weights};

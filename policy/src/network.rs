@@ -11,7 +11,7 @@ use crate::host_mlp::{HostMlp, obs_to_f32};
 use crate::impala::Impala;
 use crate::mlp::Mlp;
 use crate::params::check_tensors;
-use crate::sampling::sample_actions;
+use crate::sampling::{greedy_actions, sample_actions};
 use crate::spec::ModelSpec;
 
 /// Output of one forward pass.
@@ -197,6 +197,18 @@ impl Network {
         Ok(Act {
             actions: sample.actions,
             log_probs: sample.log_probs,
+            values,
+        })
+    }
+
+    /// One acting step that takes every row's most likely action (no sampling; ties go to
+    /// the lowest index), on the same inference path as [`Network::act`].
+    pub fn act_greedy(&self, obs: &[u8]) -> Result<Act, PolicyError> {
+        let (logits, values) = self.infer(obs)?;
+        let chosen = greedy_actions(&logits, self.spec.num_actions())?;
+        Ok(Act {
+            actions: chosen.actions,
+            log_probs: chosen.log_probs,
             values,
         })
     }

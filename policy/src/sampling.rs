@@ -54,6 +54,34 @@ pub fn sample_actions(
     Ok(ActionSample { actions, log_probs })
 }
 
+/// The most likely action of every row of `logits` (`[B, num_actions]`, row-major; ties go
+/// to the lowest index) and its log-probability, as [`sample_actions`] computes it: the
+/// greedy policy, which evaluations can ask for instead of sampling.
+pub fn greedy_actions(logits: &[f32], num_actions: usize) -> Result<ActionSample, PolicyError> {
+    if num_actions == 0 || num_actions > 256 || !logits.len().is_multiple_of(num_actions) {
+        return Err(PolicyError::LogitsShape {
+            len: logits.len(),
+            num_actions,
+        });
+    }
+    let rows = logits.len() / num_actions;
+    let mut actions = Vec::with_capacity(rows);
+    let mut log_probs = Vec::with_capacity(rows);
+    for row in logits.chunks_exact(num_actions) {
+        let mut chosen = 0;
+        for (a, &x) in row.iter().enumerate() {
+            if x > row[chosen] {
+                chosen = a;
+            }
+        }
+        let max = row[chosen] as f64;
+        let total: f64 = row.iter().map(|&x| (x as f64 - max).exp()).sum();
+        actions.push(chosen as u8);
+        log_probs.push((-total.ln()) as f32);
+    }
+    Ok(ActionSample { actions, log_probs })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -77,6 +105,15 @@ mod tests {
             let want = (a as f64 + 1.0) / 6.0;
             assert!((p - want).abs() < 0.01, "action {a}: {p} vs {want}");
         }
+    }
+
+    #[test]
+    fn greedy_takes_the_first_largest_logit() {
+        let s = greedy_actions(&[0.0, 2.0, 1.0, 3.0, 3.0, -1.0], 3).unwrap();
+        assert_eq!(s.actions, [1, 0]);
+        let want = -(1.0f64 + (-1.0f64).exp() + (-2.0f64).exp()).ln();
+        assert!((s.log_probs[0] as f64 - want).abs() < 1e-6);
+        assert!(greedy_actions(&[0.0; 5], 7).is_err());
     }
 
     #[test]

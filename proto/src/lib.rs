@@ -3,6 +3,7 @@
 
 pub mod client;
 pub mod dataset;
+pub mod window;
 
 /// Generated messages, clients and servers of `headstart.v1`.
 pub mod v1 {

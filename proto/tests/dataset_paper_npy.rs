@@ -17,7 +17,7 @@ fn temp_path(name: &str) -> PathBuf {
     dir.join(name)
 }
 
-/// A row as the paper's collector writes it (spec/method.md section 4).
+/// A row as the paper's collector writes it (docs/METHOD.md section 4).
 fn row(episode: u64, step: usize, len: usize, level: u64, ret: f64) -> [f64; PAPER_COLUMNS] {
     let mut r = [0.0; PAPER_COLUMNS];
     for (i, v) in r[..147].iter_mut().enumerate() {
@@ -319,7 +319,7 @@ fn export_then_import_round_trips() {
 
     let npy = temp_path("exported.npy");
     let mut reader = DatasetReader::open(&dataset).unwrap();
-    // Upstream index -> the paper's index (spec/minigrid.md 1.3).
+    // Upstream index -> the paper's index (docs/MINIGRID.md 1.3).
     let upstream_to_paper = [0, 1, 2, 4, 5, 3, 6];
     assert_eq!(
         export_paper_buffer(&mut reader, &upstream_to_paper, &npy).unwrap(),

@@ -2,13 +2,13 @@
 
     replay DATASET              replay every episode in Python MiniGrid, print JSON verdicts
     paper-fixture DATASET OUT   replay DATASET in Python MiniGrid and write the episodes as one
-                                of the paper's ranking-buffer .npy files (spec/method.md 4):
+                                of the paper's ranking-buffer .npy files (docs/METHOD.md 4):
                                 307 float64 columns, rows shuffled, the last episode cut to a
                                 partial one, as the paper's row-level truncation leaves them
 
 Levels come from the dataset's rng_backend: `numpy` is minigrid 3.2.0's own
 reset(seed=...); `gym021` is the paper's gym 0.21 seeding (sha512 of the seed -> MT19937
-RandomState, legacy randint; spec/minigrid.md 4.8b) driving the same generators. Actions in
+RandomState, legacy randint; docs/MINIGRID.md 4.8b) driving the same generators. Actions in
 the `paper` order are mapped to upstream (3 toggle, 4 pickup, 5 drop -> 5, 3, 4).
 Observations and rewards written to the fixture are the ones Python produced.
 """

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Reference episodes from the real Farama minigrid 3.2.0 for the Rust port's conformance tests.
 
-Two RNG backends, as in spec/minigrid.md 4.8:
+Two RNG backends, as in docs/MINIGRID.md 4.8:
   numpy   env.reset(seed=s): numpy SeedSequence + PCG64 (minigrid 3.x)
   gym021  gym 0.21's seeding.np_random(s): sha512 of the seed's decimal string keys numpy's
           legacy MT19937 RandomState, drawn with randint (the paper's levels); written here

@@ -100,7 +100,7 @@ pub struct ActorArgs {
 }
 
 /// `A..B` -> seeds A to B-1.
-fn parse_levels(flag: &str, text: &str) -> anyhow::Result<SeedRange> {
+pub(crate) fn parse_levels(flag: &str, text: &str) -> anyhow::Result<SeedRange> {
     let parsed = text
         .split_once("..")
         .and_then(|(a, b)| Some((a.trim().parse::<u64>().ok()?, b.trim().parse::<u64>().ok()?)));

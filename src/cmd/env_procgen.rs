@@ -125,7 +125,7 @@ pub struct BenchParams<'a> {
 
 /// Steps `envs` slots of `task` with a uniform-random policy through [`ProcgenVecEnv`] (all
 /// bookkeeping included) and reports env-steps/s. Layout: `threads` handles x
-/// `envs/threads` games, one Rust thread per handle, no libenv worker threads, so each core
+/// `envs / threads` games, one Rust thread per handle, no libenv worker threads, so each core
 /// runs one handle with no oversubscription. Env creation (and libenv's one-time asset
 /// load) happens before the clock starts.
 pub fn bench(params: &BenchParams) -> anyhow::Result<()> {

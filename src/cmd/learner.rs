@@ -1,7 +1,7 @@
 //! `headstart learner`: the learner role of a distributed run. Publishes version 0, then per
 //! update: takes the rollout batch of the current version from the buffer server
 //! (`NextRollout`), runs the PPO epochs, then `--bc-batches` BC steps on rows sampled from
-//! the server's demos table, and publishes version v+1 (ARCHITECTURE.md, "The cycle").
+//! the server's demos table, and publishes version v+1 (docs/ARCHITECTURE.md, "The cycle").
 //! Optional BC pre-training (`--pretrain-steps`) runs before version 0 is published.
 //!
 //! With `--run-dir` every update appends its row to `metrics.jsonl`, then writes
@@ -97,6 +97,91 @@ pub struct LearnerArgs {
     /// Bearer token for the server's write calls.
     #[arg(long, env = "HEADSTART_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
+    /// After pre-training: episodes of the BC-only evaluation on each of --train-levels and
+    /// --test-levels, sampled actions (0: none); printed and written to metrics.jsonl as
+    /// the `pretrain_eval` row, before the first update's.
+    #[arg(long, default_value_t = 100)]
+    pub pretrain_eval_episodes: usize,
+    /// Training levels `A..B` the BC-only evaluation plays (episode i: level A + i mod (B-A)).
+    #[arg(long, default_value = "0..10000")]
+    pub train_levels: String,
+    /// Held-out test levels `A..B` the BC-only evaluation also plays.
+    #[arg(long)]
+    pub test_levels: Option<String>,
+    /// The BC-only evaluation's MiniGrid level RNG: numpy or gym021 (the actors').
+    #[arg(long)]
+    pub rng: Option<String>,
+    /// The BC-only evaluation's MiniGrid action order: upstream or paper (the actors').
+    #[arg(long)]
+    pub action_order: Option<String>,
+    /// The BC-only evaluation's MiniGrid episode time limit, when not the task's.
+    #[arg(long)]
+    pub max_steps: Option<u32>,
+    /// The BC-only evaluation's Procgen level distribution.
+    #[arg(long)]
+    pub distribution_mode: Option<String>,
+    /// Collection (`headstart collect`): export the demos table the first time the
+    /// training return exceeds each of these (ascending), ...
+    #[arg(long, value_delimiter = ',')]
+    pub collect_thresholds: Vec<f64>,
+    /// ... as these dataset files, one per threshold.
+    #[arg(long, value_delimiter = ',')]
+    pub collect_files: Vec<PathBuf>,
+    /// JSON every collected dataset's provenance carries (the command, the config).
+    #[arg(long)]
+    pub collect_provenance: Option<String>,
+    /// BeBold intrinsic reward of this weight (the paper's O2Dlh collection: 0.005): PPO
+    /// learns from (r + c r_int) / (1 + c); the episodes' returns stay extrinsic.
+    #[arg(long)]
+    pub bebold: Option<f32>,
+}
+
+/// The BC-only evaluation's settings (None: `--pretrain-eval-episodes 0`); bad flags are
+/// bad input, checked before the learner starts.
+fn pretrain_eval_settings(args: &LearnerArgs) -> anyhow::Result<Option<super::eval::PretrainEval>> {
+    let env = super::eval::EnvSettings::parse(
+        &args.task,
+        args.rng.as_deref(),
+        args.action_order.as_deref(),
+        args.max_steps,
+        args.distribution_mode.as_deref(),
+    )?;
+    super::eval::PretrainEval::parse(
+        env,
+        Some(&args.train_levels),
+        args.test_levels.as_deref(),
+        args.pretrain_eval_episodes,
+        args.seed,
+    )
+}
+
+fn collector(args: &LearnerArgs) -> anyhow::Result<Option<super::collect::Collector>> {
+    super::collect::Collector::from_flags(
+        &args.collect_thresholds,
+        &args.collect_files,
+        args.collect_provenance.as_deref(),
+    )
+}
+
+/// Evaluates the pre-trained `learner` (on a blocking thread, from its parameters as
+/// `version`), prints the `pretrain_eval` row and appends it to `metrics`.
+async fn pretrain_eval(
+    eval: super::eval::PretrainEval,
+    learner: &Learner,
+    version: u64,
+    pretrain_steps: usize,
+    metrics: Option<&mut std::fs::File>,
+) -> anyhow::Result<()> {
+    let policy = super::eval::learner_policy(learner, version)?;
+    let row = tokio::task::spawn_blocking(move || eval.row(&policy, pretrain_steps))
+        .await?
+        .context("the BC-only evaluation after pre-training")?;
+    if let Some(file) = metrics {
+        writeln!(file, "{row}").context("writing metrics.jsonl")?;
+        file.flush().context("writing metrics.jsonl")?;
+    }
+    print(&row);
+    Ok(())
 }
 
 fn learner_config(args: &LearnerArgs) -> anyhow::Result<LearnerConfig> {
@@ -139,6 +224,11 @@ fn learner_config(args: &LearnerArgs) -> anyhow::Result<LearnerConfig> {
         seed: args.seed,
     };
     config.validate().map_err(|e| bad_input(e.to_string()))?;
+    if args.bebold.is_some_and(|c| !(c.is_finite() && c >= 0.0)) {
+        return Err(bad_input("--bebold: a finite weight >= 0"));
+    }
+    pretrain_eval_settings(args)?;
+    collector(args)?;
     headstart_actor::client::endpoint_uri(&args.server).map_err(|e| bad_input(e.to_string()))?;
     Ok(config)
 }
@@ -651,6 +741,11 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
         )?),
         None => None,
     };
+    let mut collector = collector(&args)?;
+    let mut bebold = args.bebold.map(headstart_learner::bebold::BeBold::new);
+    if let (Some(collector), Some(dir), Some(_)) = (collector.as_mut(), &args.run_dir, &resumed) {
+        collector.skip_reached(&dir.join("metrics.jsonl"))?;
+    }
     let Some(mut link) = Link::connect(&args, &shutdown).await? else {
         return Ok(());
     };
@@ -707,6 +802,15 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
                 print(
                     &json!({"event": "pretrained", "steps": args.pretrain_steps, "bc_loss": loss}),
                 );
+                if let Some(eval) = pretrain_eval_settings(&args)? {
+                    let steps = args.pretrain_steps;
+                    let evaluated =
+                        pretrain_eval(eval, &learner, run.version, steps, metrics.as_mut());
+                    tokio::select! {
+                        done = evaluated => done?,
+                        _ = shutdown.cancelled() => return Ok(()),
+                    }
+                }
             }
             (learner, run)
         }
@@ -767,7 +871,8 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
         let rollout_wait = waiting_since.elapsed();
         tracing::debug!(version = run.version, "rollout batch received");
         let ppo_since = std::time::Instant::now();
-        let rollout = rollout_from_batch(&batch, config.spec.obs_len())?;
+        let mut rollout = rollout_from_batch(&batch, config.spec.obs_len())?;
+        let intrinsic_mean = bebold.as_mut().map(|b| b.shape(&mut rollout));
         let first_bc_step = learner.counters().bc_steps;
         let ppo = tokio::task::spawn_blocking(move || {
             let stats = learner.ppo_update(&rollout);
@@ -839,9 +944,11 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
             "explained_variance": headstart_learner::metrics::finite(stats.explained_variance),
             "bc_loss": bc_loss,
             "bc_steps": after.bc_steps,
+            "intrinsic_mean": intrinsic_mean,
+            // A full window's mean, null until 100 training episodes have finished.
             "return_mean100": server.return_mean100,
-            // `demo_rows` is the Stats field's name, `demos_rows` the metrics column's.
-            "demo_rows": server.demo_rows,
+            "episodes_in_window": server.episodes_in_window,
+            "episodes_total": server.episodes_total,
             "demos_rows": server.demo_rows,
             "actors_alive": server.actors_alive,
             "server_frames": server.frames,
@@ -861,6 +968,13 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
             row["test_success"] = evaluation.success_rate.into();
             row["test_policy_version"] = evaluation.policy_version.into();
         }
+        // A collection's exports come first: the table is as this update's BC sampled it
+        // (the next commit waits for the next NextRollout), and a crash before the row
+        // makes the resumed learner export again.
+        let collected = match collector.as_mut() {
+            Some(collector) => collector.export_due(&mut link.client, &row).await?,
+            None => Vec::new(),
+        };
         // Row, then checkpoint, then publish: a crash between any two leaves a checkpoint
         // that the rows past it are dropped against, and no served version ahead of it.
         if let Some(file) = metrics.as_mut() {
@@ -874,6 +988,9 @@ async fn serve(args: LearnerArgs, config: LearnerConfig) -> anyhow::Result<()> {
         };
         confirmed = Some(acknowledged);
         print(&row);
+        for event in &collected {
+            print(event);
+        }
     }
     // A stop between updates: the state is the last checkpoint's, with the time trained.
     run.final_checkpoint(&learner)?;

@@ -8,11 +8,13 @@ pub mod bench_train;
 pub mod bench_transport;
 pub mod buffer_server;
 pub mod check_config;
+pub mod collect;
 pub mod demos;
 pub mod demos_server;
 pub mod env;
 pub mod env_bench;
 pub mod env_procgen;
+pub mod eval;
 pub mod learner;
 pub mod learner_batch;
 pub mod plot;
@@ -35,7 +37,7 @@ pub fn bad_input(message: impl Into<String>) -> anyhow::Error {
 /// Gives candle's CPU thread pool one thread unless the user set `RAYON_NUM_THREADS`. For
 /// small batches (an actor's envs, the MiniGrid MLP's minibatches) one thread is faster:
 /// more threads spin at barriers and, on a shared host, take cores from the other roles
-/// (spec/rust-stack.md; docs/BENCHMARKS.md, issue 8). Call it before any thread starts.
+/// (docs/RUST-STACK.md; docs/BENCHMARKS.md, issue 8). Call it before any thread starts.
 pub fn default_to_one_math_thread() {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         // SAFETY: called first thing in a role's `run`, before its runtime or any other

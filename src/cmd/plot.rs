@@ -124,12 +124,13 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
             return Err(bad_input(format!("{}: no metrics.jsonl", dir.display())));
         }
         let points = read_curve(&metrics)?;
+        let test = read_test_curve(&metrics)?;
         let out = dir.join("curve.png");
         let title = dir
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        write_curve(&points, &title, &out)?;
+        write_curve(&points, &test, &title, &out)?;
         println!(
             "{}",
             serde_json::json!({"curve": out.display().to_string(), "points": points.len()})
@@ -146,33 +147,30 @@ pub fn read_curve(metrics: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
         .collect())
 }
 
-/// A line chart of `points` (frames, return) as a PNG.
-pub fn write_curve(points: &[(f64, f64)], title: &str, path: &Path) -> anyhow::Result<()> {
-    let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(plot_error)?;
-    let max_frames = points.iter().map(|p| p.0).fold(1.0, f64::max);
-    let (lo, hi) = points
-        .iter()
-        .map(|p| p.1)
-        .fold((0.0f64, 1.0f64), |(lo, hi), r| (lo.min(r), hi.max(r)));
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 24))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(50)
-        .build_cartesian_2d(0.0..max_frames, lo..hi)
-        .map_err(plot_error)?;
-    chart
-        .configure_mesh()
-        .x_desc("frames")
-        .y_desc("return_mean100")
-        .draw()
-        .map_err(plot_error)?;
-    chart
-        .draw_series(LineSeries::new(points.iter().copied(), &BLUE))
-        .map_err(plot_error)?;
-    root.present().map_err(plot_error)?;
-    Ok(())
+/// (frames, test_return) of every row with an evaluation.
+pub fn read_test_curve(metrics: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
+    let text = std::fs::read_to_string(metrics)
+        .with_context(|| format!("reading {}", metrics.display()))?;
+    Ok(text
+        .lines()
+        .filter_map(|line| serde_json::from_str::<serde_json::Value>(line).ok())
+        .filter_map(|row| Some((row["frames"].as_f64()?, row["test_return"].as_f64()?)))
+        .collect())
+}
+
+/// A run's curve as a PNG: the training return (full 100-episode windows) and, when the
+/// run had an evaluator, the test return, against frames.
+pub fn write_curve(
+    train: &[(f64, f64)],
+    test: &[(f64, f64)],
+    title: &str,
+    path: &Path,
+) -> anyhow::Result<()> {
+    let mut curves = vec![("train return_mean100".to_owned(), train.to_vec())];
+    if !test.is_empty() {
+        curves.push(("test return".to_owned(), test.to_vec()));
+    }
+    draw_lines(curves, XAxis::Frames, "return", title, path)
 }
 
 /// (frames, wall_s or NaN, return_mean100) of every row that has frames and a return.
@@ -214,6 +212,17 @@ pub fn write_chart(series: &[Series], axis: XAxis, title: &str, path: &Path) -> 
             (s.label.clone(), xy)
         })
         .collect();
+    draw_lines(curves, axis, "return_mean100", title, path)
+}
+
+/// Labelled lines in one PNG with a legend; y from min(0, lowest) to max(1, highest).
+fn draw_lines(
+    curves: Vec<(String, Vec<(f64, f64)>)>,
+    axis: XAxis,
+    y_label: &str,
+    title: &str,
+    path: &Path,
+) -> anyhow::Result<()> {
     let all = curves.iter().flat_map(|(_, xy)| xy.iter());
     let max_x = all.clone().map(|p| p.0).fold(1e-9, f64::max);
     let (lo, hi) = all
@@ -231,7 +240,7 @@ pub fn write_chart(series: &[Series], axis: XAxis, title: &str, path: &Path) -> 
     chart
         .configure_mesh()
         .x_desc(axis.label())
-        .y_desc("return_mean100")
+        .y_desc(y_label)
         .draw()
         .map_err(plot_error)?;
     for (i, (label, xy)) in curves.into_iter().enumerate() {

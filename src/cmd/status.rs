@@ -27,12 +27,25 @@ pub fn summary(stats: &StatsReply) -> Value {
         "frames": stats.frames,
         "version": stats.weights_version,
         "return_mean100": stats.return_mean100,
+        "episodes_in_window": stats.episodes_in_window,
+        "episodes_total": stats.episodes_total,
         "actors_alive": stats.actors_alive,
         "demos_rows": stats.demo_rows,
         "demos_episodes": stats.demo_episodes,
         "rollout_chunks_queued": stats.rollout_chunks_queued,
         "rollout_chunks_dropped": stats.rollout_chunks_dropped,
     })
+}
+
+/// `return_mean100` for people: the mean of a full window, else how far the window is.
+pub fn window_text(stats: &StatsReply) -> String {
+    match stats.return_mean100 {
+        Some(mean) => format!("{mean:.3}"),
+        None => format!(
+            "- ({}/100 episodes, {} in all)",
+            stats.episodes_in_window, stats.episodes_total
+        ),
+    }
 }
 
 /// One `Stats` call.
@@ -65,10 +78,10 @@ pub fn run(args: StatusArgs) -> anyhow::Result<()> {
         println!("{}", summary(&stats));
     } else {
         println!(
-            "version {} | frames {} | return_mean100 {:.3} | actors alive {} | demos {} rows / {} episodes",
+            "version {} | frames {} | return_mean100 {} | actors alive {} | demos {} rows / {} episodes",
             stats.weights_version,
             stats.frames,
-            stats.return_mean100,
+            window_text(&stats),
             stats.actors_alive,
             stats.demo_rows,
             stats.demo_episodes

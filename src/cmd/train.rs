@@ -50,9 +50,14 @@ pub struct TrainArgs {
     /// Without --serial: a run config (`configs/*.toml`; default: O1Dlhb from the bundled bot
     /// demos) and `section.key=value` overrides, run as buffer server + learner + actors.
     pub inputs: Vec<String>,
-    /// Service mode: stop once the server's return_mean100 reaches this (default job: 0.8).
+    /// Service mode: stop once the training return (mean of the last 100 finished
+    /// episodes; only a full window counts) reaches this (default job: 0.8).
     #[arg(long)]
     pub target_return: Option<f64>,
+    /// Service mode: stop once the evaluator's test return (a whole evaluation of
+    /// `actors.eval_episodes` episodes on `env.test_levels`) reaches this.
+    #[arg(long)]
+    pub target_test_return: Option<f64>,
     /// Service mode: the buffer server's address (port 0: any free port).
     #[arg(long, default_value = "127.0.0.1:0")]
     pub listen: String,
@@ -115,6 +120,15 @@ pub struct TrainArgs {
     /// Continue the run in --run-dir from its checkpoint (same arguments as the original).
     #[arg(long)]
     pub resume: bool,
+    /// --serial: episodes of the BC-only evaluation after pre-training (default 100; 0:
+    /// none), on the training levels and --test-levels, written to metrics.jsonl as the
+    /// `pretrain_eval` row (service mode: learner.pretrain_eval_episodes).
+    #[arg(long)]
+    pub pretrain_eval_episodes: Option<usize>,
+    /// --serial: held-out test levels `A..B` the BC-only evaluation also plays (service
+    /// mode: env.test_levels).
+    #[arg(long)]
+    pub test_levels: Option<String>,
 }
 
 /// Which environment family a `--task` names.
@@ -125,6 +139,12 @@ enum Family {
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if !args.serial {
+        if args.pretrain_eval_episodes.is_some() || args.test_levels.is_some() {
+            return Err(bad_input(
+                "--pretrain-eval-episodes and --test-levels belong to --serial; without it, \
+                 set learner.pretrain_eval_episodes and env.test_levels",
+            ));
+        }
         return super::train_service::run(args);
     }
     if !args.inputs.is_empty() {
@@ -160,6 +180,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if args.pretrain_steps > 0 && args.demos.is_none() {
         return Err(bad_input("--pretrain-steps needs --demos"));
     }
+    let pretrain_eval = serial_pretrain_eval(&args, task, matches!(family, Family::Procgen(_)))?;
     // Table A per family: MiniGrid separate MLPs, Procgen the shared IMPALA network.
     let (spec, ppo_defaults, name) = match &family {
         Family::Minigrid(task) => (
@@ -224,7 +245,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 sampler_seed: args.seed,
                 first_slot: 0,
             })?;
-            drive(&args, config, env, demos, &run_dir)
+            drive(&args, config, env, demos, &run_dir, pretrain_eval)
         }
         Family::Procgen(game) => {
             let demos = match &args.demos {
@@ -245,9 +266,42 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 ..ProcgenOptions::new(game, args.envs)
             };
             let env = ProcgenVecEnv::new(options)?;
-            drive(&args, config, env, demos, &run_dir)
+            drive(&args, config, env, demos, &run_dir, pretrain_eval)
         }
     }
+}
+
+/// The BC-only evaluation of a serial run that pre-trains (None: no pre-training, or
+/// `--pretrain-eval-episodes 0`): the run's env on its training levels (none for Procgen's
+/// unlimited levels) and `--test-levels`, seeded by the run seed.
+fn serial_pretrain_eval(
+    args: &TrainArgs,
+    task: &str,
+    procgen: bool,
+) -> anyhow::Result<Option<super::eval::PretrainEval>> {
+    let episodes = args.pretrain_eval_episodes.unwrap_or(100);
+    if args.pretrain_steps == 0 || episodes == 0 {
+        return Ok(None);
+    }
+    let env = if procgen {
+        super::eval::EnvSettings::parse(task, None, None, None, None)?
+    } else {
+        super::eval::EnvSettings::parse(
+            task,
+            Some(&args.rng),
+            Some(&args.action_order),
+            None,
+            None,
+        )?
+    };
+    let train = (args.num_train_levels > 0).then(|| format!("0..{}", args.num_train_levels));
+    super::eval::PretrainEval::parse(
+        env,
+        train.as_deref(),
+        args.test_levels.as_deref(),
+        episodes,
+        args.seed,
+    )
 }
 
 /// The training loop for any vector env: pre-training, updates, metrics rows, checkpoints.
@@ -257,6 +311,7 @@ fn drive<E: VecEnv>(
     env: E,
     mut demos: Option<SerialDemos>,
     run_dir: &Path,
+    pretrain_eval: Option<super::eval::PretrainEval>,
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(run_dir)
         .with_context(|| format!("creating run dir {}", run_dir.display()))?;
@@ -303,6 +358,13 @@ fn drive<E: VecEnv>(
             loss,
             "BC pre-training done"
         );
+    }
+    // The BC-only numbers, once, right after pre-training (a resumed run has its row).
+    if let Some(eval) = pretrain_eval.filter(|_| !args.resume) {
+        let policy = super::eval::learner_policy(run.learner(), run.learner().counters().updates)?;
+        let row = eval.row(&policy, args.pretrain_steps)?;
+        writeln!(metrics, "{row}")?;
+        metrics.flush()?;
     }
     let mut last: Option<MetricsRow> = None;
     while !run.done() {

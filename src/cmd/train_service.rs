@@ -23,10 +23,13 @@ mod plan;
 mod resolve;
 mod supervise;
 
+use std::path::Path;
+
 use anyhow::Context;
 use serde_json::json;
 
-use super::train::TrainArgs;
+use super::collect::{self, CollectArgs, Threshold};
+use super::train::{TrainArgs, TransportArg};
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if args.task.is_some() || args.demos.is_some() || args.resume {
@@ -35,54 +38,136 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
              and overrides such as env.task=DoorKey-5x5",
         ));
     }
-    let resolved = resolve::resolve(&args.inputs, args.target_return)?;
-    let listen = args.listen.strip_prefix("grpc://").unwrap_or(&args.listen);
-    listen
-        .parse::<std::net::SocketAddr>()
-        .map_err(|_| super::bad_input(format!("--listen {listen:?}: expected HOST:PORT")))?;
-    let run_dir = resolve::run_dir(&resolved.config, args.run_dir.as_deref());
-    std::fs::create_dir_all(&run_dir)
-        .with_context(|| format!("creating run dir {}", run_dir.display()))?;
-    // A new run starts from an empty table, not from a previous run's snapshot in this folder.
-    let data_dir = run_dir.join("buffer-data");
-    if data_dir.exists() {
-        std::fs::remove_dir_all(&data_dir)
-            .with_context(|| format!("clearing {}", data_dir.display()))?;
-    }
-    let shm = resolve::uplink_name(args.transport, &run_dir);
-    let resolved_path = run_dir.join("config.toml");
-    std::fs::write(
-        &resolved_path,
-        resolve::resolved_toml(&resolved.config, shm.as_deref())?,
-    )
-    .with_context(|| format!("writing {}", resolved_path.display()))?;
-    let title = resolved.config.name.clone();
-    let launch = supervise::Launch {
-        config: resolved.config,
-        target_return: resolved.target_return,
-        run_dir: run_dir.clone(),
-        listen: listen.to_owned(),
-        exe: std::env::current_exe().context("locating this executable")?,
-        shm,
+    let targets = resolve::Targets {
+        train_return: args.target_return,
+        test_return: args.target_test_return,
     };
-    // One thread: the children's PR_SET_PDEATHSIG follows the thread that spawned them.
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .context("starting the tokio runtime")?;
-    let outcome = runtime.block_on(supervise::run(launch))?;
-    let curve = run_dir.join("curve.png");
-    super::plot::write_curve(&outcome.curve, &title, &curve)?;
-    let summary = json!({
-        "event": "stopped",
-        "reason": outcome.reason,
-        "run_dir": run_dir.display().to_string(),
-        "updates": outcome.updates,
-        "frames": outcome.frames,
-        "return_mean100": outcome.return_mean100,
-        "time_to_target_s": outcome.time_to_target_s,
-    });
-    std::fs::write(run_dir.join("summary.json"), format!("{summary}\n"))?;
-    supervise::print(&summary);
+    let resolved = resolve::resolve(&args.inputs, targets)?;
+    let service = Service {
+        listen: &args.listen,
+        transport: args.transport,
+        run_dir: args.run_dir.as_deref(),
+    };
+    service.run(resolved, Vec::new(), json!({}))?;
     Ok(())
+}
+
+/// `headstart collect`: the service with the learner exporting the table at thresholds.
+pub fn collect(args: CollectArgs) -> anyhow::Result<()> {
+    let resolved = resolve::resolve(&args.inputs, resolve::Targets::default())?;
+    let config = &resolved.config;
+    if !config.learner.concurrent || config.dataset().is_some() {
+        return Err(super::bad_input(format!(
+            "{}: collection is the paper's RAPID stage: learner.concurrent = true and no \
+             demos.dataset (configs/rapid-*.toml)",
+            config.name
+        )));
+    }
+    let thresholds = collect::plan_thresholds(&config.env.task, &args.thresholds, &args.out_dir)?;
+    let provenance = json!({
+        "collected_by": "headstart collect",
+        "task": config.env.task,
+        "config": config.name,
+        "seed": config.learner.seed,
+        "actors_seed": config.actors.seed,
+        "commit": collect::build_commit(),
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+    });
+    let service = Service {
+        listen: &args.listen,
+        transport: args.transport,
+        run_dir: args.run_dir.as_deref(),
+    };
+    let outcome = service.run(resolved, thresholds.clone(), provenance)?;
+    let made: Vec<&str> = outcome
+        .collected
+        .iter()
+        .filter_map(|e| e["file"].as_str())
+        .collect();
+    let missing: Vec<String> = thresholds
+        .iter()
+        .filter(|t| !made.contains(&t.file.display().to_string().as_str()))
+        .map(|t| format!("{} ({})", t.value, t.file.display()))
+        .collect();
+    if !missing.is_empty() {
+        eprintln!(
+            "[collect] never reached within {} frames: {}",
+            outcome.frames,
+            missing.join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// Where and how the service runs.
+struct Service<'a> {
+    listen: &'a str,
+    transport: TransportArg,
+    run_dir: Option<&'a Path>,
+}
+
+impl Service<'_> {
+    /// Runs `resolved` to its end and writes `curve.png` and `summary.json`.
+    fn run(
+        &self,
+        resolved: resolve::Resolved,
+        collect: Vec<Threshold>,
+        provenance: serde_json::Value,
+    ) -> anyhow::Result<supervise::Outcome> {
+        let listen = self.listen.strip_prefix("grpc://").unwrap_or(self.listen);
+        listen
+            .parse::<std::net::SocketAddr>()
+            .map_err(|_| super::bad_input(format!("--listen {listen:?}: expected HOST:PORT")))?;
+        let run_dir = resolve::run_dir(&resolved.config, self.run_dir);
+        std::fs::create_dir_all(&run_dir)
+            .with_context(|| format!("creating run dir {}", run_dir.display()))?;
+        // A new run starts from an empty table, not from a previous run's snapshot here.
+        let data_dir = run_dir.join("buffer-data");
+        if data_dir.exists() {
+            std::fs::remove_dir_all(&data_dir)
+                .with_context(|| format!("clearing {}", data_dir.display()))?;
+        }
+        let shm = resolve::uplink_name(self.transport, &run_dir);
+        let resolved_path = run_dir.join("config.toml");
+        std::fs::write(
+            &resolved_path,
+            resolve::resolved_toml(&resolved.config, shm.as_deref())?,
+        )
+        .with_context(|| format!("writing {}", resolved_path.display()))?;
+        let title = resolved.config.name.clone();
+        let launch = supervise::Launch {
+            config: resolved.config,
+            targets: resolved.targets,
+            run_dir: run_dir.clone(),
+            listen: listen.to_owned(),
+            exe: std::env::current_exe().context("locating this executable")?,
+            shm,
+            collect,
+            provenance,
+        };
+        // One thread: the children's PR_SET_PDEATHSIG follows the thread that spawned them.
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .context("starting the tokio runtime")?;
+        let outcome = runtime.block_on(supervise::run(launch))?;
+        let curve = run_dir.join("curve.png");
+        super::plot::write_curve(&outcome.curve, &outcome.test_curve, &title, &curve)?;
+        let summary = json!({
+            "event": "stopped",
+            "reason": outcome.reason,
+            "run_dir": run_dir.display().to_string(),
+            "updates": outcome.updates,
+            "frames": outcome.frames,
+            "return_mean100": outcome.return_mean100,
+            "episodes_in_window": outcome.episodes_in_window,
+            "episodes_total": outcome.episodes_total,
+            "test_return": outcome.test_return,
+            "time_to_target_s": outcome.time_to_target_s,
+            "collected": outcome.collected,
+        });
+        std::fs::write(run_dir.join("summary.json"), format!("{summary}\n"))?;
+        supervise::print(&summary);
+        Ok(outcome)
+    }
 }

@@ -30,8 +30,13 @@ pub struct Train {
 
 impl Train {
     pub fn spawn(args: &[&str]) -> Train {
+        Self::spawn_command("train", args)
+    }
+
+    /// `headstart <command> args...` (train, collect), read the same way.
+    pub fn spawn_command(command: &str, args: &[&str]) -> Train {
         let mut child = Command::new(EXE)
-            .arg("train")
+            .arg(command)
             .args(args)
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())

@@ -1,6 +1,6 @@
 //! The shared-memory transport: iceoryx2 publish-subscribe of the same frames gRPC carries.
 //!
-//! iceoryx2 is lossy and unforgiving by default (spec/rust-stack.md 2), so this module sets
+//! iceoryx2 is lossy and unforgiving by default (docs/RUST-STACK.md 2), so this module sets
 //! every knob that matters explicitly:
 //! - **no loss**: `enable_safe_overflow(false)` plus `RetryUntilDelivered`; a backpressure
 //!   handler sleeps between retries (never spins on 2 cores) and gives up only when the

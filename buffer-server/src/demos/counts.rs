@@ -1,4 +1,4 @@
-//! Global visit counts N(obs), keyed by the exact observation bytes (spec/method.md 1.1:
+//! Global visit counts N(obs), keyed by the exact observation bytes (docs/METHOD.md 1.1:
 //! the paper keys a dict by the flattened observation tuple, never resets it, and adds +1
 //! per step of every finished episode, repeats included).
 //!

@@ -49,3 +49,38 @@ pub fn demo_message(header: &Episode, episode: DatasetEpisode) -> Episode {
         ..header.clone()
     }
 }
+
+/// The dataset metadata of a table's episodes, read from one of them (the inverse of
+/// [`episode_header`]); `source_detail` is the free-text provenance.
+pub fn dataset_metadata(
+    episode: &Episode,
+    source: DatasetSource,
+    source_detail: String,
+) -> Result<DatasetMetadata, String> {
+    let rng = match RngBackend::try_from(episode.rng) {
+        Ok(RngBackend::Numpy) => "numpy",
+        Ok(RngBackend::Gym021) => "gym021",
+        Ok(RngBackend::Procgen) => "procgen",
+        _ => return Err(format!("episode of {} has no level RNG", episode.env_id)),
+    };
+    let order = match ActionOrder::try_from(episode.action_order) {
+        Ok(ActionOrder::Upstream) => "upstream",
+        Ok(ActionOrder::Paper) => "paper",
+        Ok(ActionOrder::Procgen) => "procgen",
+        _ => return Err(format!("episode of {} has no action order", episode.env_id)),
+    };
+    let shape = episode
+        .obs_spec
+        .as_ref()
+        .map(|spec| spec.shape.iter().map(|&d| d as usize).collect::<Vec<_>>())
+        .ok_or_else(|| format!("episode of {} has no observation spec", episode.env_id))?;
+    Ok(DatasetMetadata {
+        env_id: episode.env_id.clone(),
+        rng_backend: rng.to_owned(),
+        action_order: order.to_owned(),
+        obs_shape: shape,
+        num_actions: crate::validate::default_num_actions(&episode.env_id),
+        source,
+        source_detail,
+    })
+}

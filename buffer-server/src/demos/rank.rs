@@ -29,7 +29,7 @@ impl Ord for TotalF64 {
 
 /// Rank of one episode: by score, then by insertion id. The smallest key goes first, so
 /// among equal scores the *older* episode is evicted and the newer one wins. This is the
-/// exact form of the paper's `- 1e-10 * longevity` tie-break (spec/method.md 1.1), without
+/// exact form of the paper's `- 1e-10 * longevity` tie-break (docs/METHOD.md 1.1), without
 /// letting the tie-break move scores that differ by less than 1e-10 * age.
 /// FIFO mode uses a constant score, so the key is the insertion order alone.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]

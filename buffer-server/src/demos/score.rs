@@ -1,4 +1,4 @@
-//! The RAPID episode score (spec/method.md 1.1):
+//! The RAPID episode score (docs/METHOD.md 1.1):
 //! `S = w0*S_ext + w1*S_local + w2*S_global`, one value per episode, shared by its rows.
 
 use super::counts::{ObsId, VisitCounts};

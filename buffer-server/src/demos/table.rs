@@ -3,7 +3,7 @@
 //!
 //! Scores are refreshed incrementally and exactly. The paper's code recomputes S_global of
 //! *every* stored episode after each insertion, with counts that already include the new
-//! episodes (spec/method.md 1.1: the counter is updated for every finished episode, then
+//! episodes (docs/METHOD.md 1.1: the counter is updated for every finished episode, then
 //! `get_bonus` / `sort_and_drop` rescore the whole buffer). A stored episode's S_global
 //! only changes when the count of one of its own observations changes, so an inverted
 //! index (observation id -> stored episodes holding it) names exactly the episodes to
@@ -21,7 +21,10 @@ use rand_pcg::Pcg64;
 use super::counts::{ObsId, VisitCounts};
 use super::rank::{RankKey, TotalF64};
 use super::score::{self, ObsProfile, Weights};
-use crate::config::{DemosConfig, FillPolicy, OfflinePolicy, RankMode};
+use crate::config::{DemosConfig, FillPolicy, OfflinePolicy, RankMode, TieBreak};
+
+/// The paper's longevity penalty per later insertion (`TieBreak::Longevity`).
+const LONGEVITY_WEIGHT: f64 = 1e-10;
 
 /// Where a batch of episodes came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -236,9 +239,13 @@ impl DemoTable {
     }
 
     fn key(&self, id: u64, stored: &StoredEpisode) -> RankKey {
-        let score = match self.config.mode {
-            RankMode::Fifo => 0.0,
-            RankMode::Rapid | RankMode::OnePerLevel => stored.score,
+        let score = match (self.config.mode, self.config.tie_break) {
+            (RankMode::Fifo, _) => 0.0,
+            // `S - 1e-10 * longevity`, where longevity = insertions since the episode entered
+            // = (insertions now) - id: the first term is the same for every stored episode,
+            // so `S + 1e-10 * id` orders them the same way and never needs updating.
+            (RankMode::Rapid, TieBreak::Longevity) => stored.score + LONGEVITY_WEIGHT * id as f64,
+            (RankMode::Rapid, TieBreak::Newer) | (RankMode::OnePerLevel, _) => stored.score,
         };
         RankKey {
             score: TotalF64(score),

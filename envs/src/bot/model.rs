@@ -1,6 +1,6 @@
 //! The planner's compact model of a MiniGrid level: static terrain plus a small state
 //! (agent pose, door states, where each movable object is) that can be hashed and copied
-//! cheaply. Transitions mirror `MiniGridEnv::step_action` (spec/minigrid.md 3.1); the plan
+//! cheaply. Transitions mirror `MiniGridEnv::step_action` (docs/MINIGRID.md 3.1); the plan
 //! is then executed in the real env, so any divergence shows up as a failed episode.
 
 use crate::minigrid::{

@@ -105,7 +105,7 @@ mod tests {
 
     #[test]
     fn paper_order_remaps_to_upstream_as_in_the_spec() {
-        // spec/minigrid.md 1.3: paper index -> upstream index 3->5, 4->3, 5->4.
+        // docs/MINIGRID.md 1.3: paper index -> upstream index 3->5, 4->3, 5->4.
         let remapped: Vec<u8> = (0..7)
             .map(|i| ActionOrder::Upstream.encode(ActionOrder::Paper.decode(i).unwrap()))
             .collect();

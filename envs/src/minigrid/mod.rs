@@ -1,5 +1,5 @@
 //! MiniGrid in Rust: the paper's four tasks plus small test envs, seed-exact and
-//! behaviour-identical to Farama `minigrid==3.2.0` (spec/minigrid.md).
+//! behaviour-identical to Farama `minigrid==3.2.0` (docs/MINIGRID.md).
 //!
 //! - [`MiniGridEnv`]: one env; `reset(seed)`, `step(action)`, the full level state readable
 //!   through [`MiniGridEnv::grid`] & co., [`MiniGridEnv::export_state`] / `load_state`.

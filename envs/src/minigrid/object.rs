@@ -1,4 +1,4 @@
-//! What a grid cell can hold, and its 3-byte observation encoding (spec/minigrid.md 1).
+//! What a grid cell can hold, and its 3-byte observation encoding (docs/MINIGRID.md 1).
 
 use serde::{Deserialize, Serialize};
 

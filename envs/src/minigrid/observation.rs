@@ -1,4 +1,4 @@
-//! The agent's egocentric 7x7 view (spec/minigrid.md 2): `image[vx][vy][c]`, agent at view
+//! The agent's egocentric 7x7 view (docs/MINIGRID.md 2): `image[vx][vy][c]`, agent at view
 //! cell (3, 6) looking towards vy = 0, occlusion by `process_vis`, the agent's own cell
 //! showing what it carries.
 

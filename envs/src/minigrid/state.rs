@@ -1,5 +1,5 @@
 //! `export_state` / `load_state`: a full level snapshot, for diagnosis and for demos whose
-//! seed is unknown (spec/minigrid.md 4.9, "approach B").
+//! seed is unknown (docs/MINIGRID.md 4.9, "approach B").
 
 use serde::{Deserialize, Serialize};
 

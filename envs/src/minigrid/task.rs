@@ -211,7 +211,7 @@ impl fmt::Display for Task {
 }
 
 impl Generator {
-    /// spec/minigrid.md 3.4.
+    /// docs/MINIGRID.md 3.4.
     pub fn default_max_steps(self) -> u32 {
         let room_area = (OBSTRUCTED_MAZE_ROOM_SIZE * OBSTRUCTED_MAZE_ROOM_SIZE) as u32;
         match self {

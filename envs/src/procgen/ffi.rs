@@ -1,5 +1,5 @@
 //! The libenv C ABI (LIBENV_VERSION 1) as `#[repr(C)]` Rust types, written from the layout in
-//! spec/procgen.md section 1 (offsets checked against the header there). Nothing here is
+//! docs/PROCGEN.md section 1 (offsets checked against the header there). Nothing here is
 //! safe to call directly; [`super::library`] and [`super::handle`] wrap it.
 
 use std::ffi::{c_char, c_int, c_void};
@@ -89,7 +89,7 @@ mod tests {
     use super::*;
     use std::mem::{offset_of, size_of};
 
-    /// The sizes and offsets spec/procgen.md measured with ctypes on x86-64.
+    /// The sizes and offsets docs/PROCGEN.md measured with ctypes on x86-64.
     #[test]
     fn struct_layouts_match_the_c_header() {
         assert_eq!(size_of::<LibenvOption>(), 144);

@@ -1,6 +1,6 @@
 //! One libenv vector env (`libenv_env*`) with its caller-owned buffers, behind a safe API.
 //!
-//! Rules this type enforces (spec/procgen.md section 1): buffers are allocated once and stay
+//! Rules this type enforces (docs/PROCGEN.md section 1): buffers are allocated once and stay
 //! at fixed addresses from `set_buffers` until `close`; the handle is used by one thread at a
 //! time (`Send`, not `Sync`); actions are range-checked before libenv sees them (it does no
 //! checking: `move = a % 9`); nothing is read between `act` and `observe`.
@@ -42,7 +42,7 @@ pub struct LibenvHandle {
 
 // SAFETY: libenv allows a handle to be driven from any thread as long as calls on it never
 // overlap (gym3's libenv.h contract; checked with two handles on two threads in
-// spec/procgen.md). `&mut self` on every call that enters libenv gives exactly that, and the
+// docs/PROCGEN.md). `&mut self` on every call that enters libenv gives exactly that, and the
 // type is not `Sync`, so no two threads can reach the same handle at once.
 unsafe impl Send for LibenvHandle {}
 

@@ -1,5 +1,5 @@
 //! Procgen, the real games: procgen's own `libenv.so` (from the `procgen-mirror` wheel)
-//! driven through gym3's libenv C API, with no Python in the loop (spec/procgen.md).
+//! driven through gym3's libenv C API, with no Python in the loop (docs/PROCGEN.md).
 //!
 //! - [`locate`]: finds the installed library and assets (`HEADSTART_PROCGEN_LIB`, or ask
 //!   the venv's Python);

@@ -120,7 +120,7 @@ impl ProcgenOptions {
         Ok(())
     }
 
-    /// The full libenv option list (spec/procgen.md's parity recipe). Call only on validated
+    /// The full libenv option list (docs/PROCGEN.md's parity recipe). Call only on validated
     /// options; `resource_root` must end in `/`.
     pub(crate) fn encode(&self, resource_root: &str) -> EncodedOptions {
         let mut encoded = EncodedOptions::default();

@@ -1,4 +1,4 @@
-//! The paper's ranking-buffer `.npy` files (spec/method.md section 4): float64 rows of 307
+//! The paper's ranking-buffer `.npy` files (docs/METHOD.md section 4): float64 rows of 307
 //! columns, one row per (s,a) pair, rows of an episode in no particular order. Import groups
 //! rows into episodes and sorts each by its step-order column; export writes our datasets
 //! back in that layout for people running the paper's code.
@@ -49,7 +49,7 @@ pub struct PaperEpisode {
     pub stored_return: f64,
 }
 
-/// An episode the buffer kept only part of (row-level truncation, spec/method.md 1.2); it
+/// An episode the buffer kept only part of (row-level truncation, docs/METHOD.md 1.2); it
 /// cannot be replayed, so import leaves it out and reports it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct PartialEpisode {

@@ -1,5 +1,5 @@
 //! `demos export`: a MiniGrid dataset in the paper's ranking-buffer `.npy` layout
-//! (spec/method.md 4), actions renumbered to the paper's order, for the paper's own code.
+//! (docs/METHOD.md 4), actions renumbered to the paper's order, for the paper's own code.
 
 use std::path::PathBuf;
 

@@ -1,4 +1,4 @@
-//! `demos import-npy`: the paper's ranking-buffer `.npy` (spec/method.md 4) -> a dataset.
+//! `demos import-npy`: the paper's ranking-buffer `.npy` (docs/METHOD.md 4) -> a dataset.
 //! Complete episodes are kept in episode-index order; episodes the buffer kept only part
 //! of (row-level truncation) cannot be replayed, so they are dropped and listed.
 

@@ -19,6 +19,10 @@ pub struct StatsArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Print one Markdown row of the paper's buffer table (file, #levels, trajectories per
+    /// level, mean (s,a) per trajectory, mean return, (s,a) rows), to hold beside its Table.
+    #[arg(long, conflicts_with_all = ["json", "server"])]
+    pub paper_table: bool,
 }
 
 pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
@@ -34,6 +38,25 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
         reader.returns(),
     );
     let metadata = reader.metadata();
+    if args.paper_table {
+        let name = file
+            .file_stem()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        println!(
+            "| {name} | {} | {:.2} | {:.2} | {:.2} | {} |",
+            stats.levels,
+            stats.trajectories_per_level,
+            stats.mean_length,
+            stats.mean_return,
+            reader
+                .episode_lengths()
+                .iter()
+                .map(|&l| u64::from(l))
+                .sum::<u64>()
+        );
+        return Ok(());
+    }
     if args.json {
         let mut value = serde_json::to_value(&stats)?;
         value["file"] = json!(file.display().to_string());

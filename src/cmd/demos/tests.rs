@@ -57,6 +57,14 @@ fn demos_generate_verify_stats_export() {
         file: Some(out.clone()),
         server: None,
         json: true,
+        paper_table: false,
+    }))
+    .unwrap();
+    run(DemosCommand::Stats(StatsArgs {
+        file: Some(out.clone()),
+        server: None,
+        json: false,
+        paper_table: true,
     }))
     .unwrap();
     let npy = temp_dir().join("generated.npy");
@@ -147,6 +155,7 @@ fn demos_bad_input_exits_with_code_2() {
         file: Some(text.clone()),
         server: None,
         json: false,
+        paper_table: false,
     }))
     .unwrap_err();
     assert!(

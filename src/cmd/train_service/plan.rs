@@ -5,12 +5,14 @@
 use std::fmt::Write;
 use std::path::Path;
 
-use crate::config::{DemosSection, Fill, Mode, Rank, RunConfig};
+use headstart_buffer_server::config::TieBreak;
+
+use crate::config::{Fill, Mode, Rank, RunConfig};
 
 /// The buffer server's `--config` file.
 pub fn server_toml(config: &RunConfig) -> String {
     let mut text = String::new();
-    if let Some(demos) = &config.demos {
+    if let Some(demos) = config.table() {
         let mode = match demos.rank {
             Rank::Rapid => "rapid",
             Rank::Fifo => "fifo",
@@ -27,6 +29,12 @@ pub fn server_toml(config: &RunConfig) -> String {
         let _ = writeln!(text, "w0 = {:?}", demos.w0);
         let _ = writeln!(text, "w1 = {:?}", demos.w1);
         let _ = writeln!(text, "w2 = {:?}", demos.w2);
+        let _ = writeln!(text, "row_truncation = {}", demos.row_truncation);
+        let tie_break = match demos.tie_break {
+            TieBreak::Newer => "newer",
+            TieBreak::Longevity => "longevity",
+        };
+        let _ = writeln!(text, "tie_break = \"{tie_break}\"");
         let _ = writeln!(text, "seed = {}", config.actors.seed);
     }
     let mode = match config.actors.mode {
@@ -59,15 +67,15 @@ pub fn server_args(
     args
 }
 
-pub fn submit_args(demos: &DemosSection, grpc: &str) -> Vec<String> {
+pub fn submit_args(dataset: &Path, trajectories: Option<usize>, grpc: &str) -> Vec<String> {
     let mut args: Vec<String> = vec![
         "demos".into(),
         "submit".into(),
-        demos.dataset.display().to_string(),
+        dataset.display().to_string(),
         "--server".into(),
         grpc.into(),
     ];
-    if let Some(trajectories) = demos.trajectories {
+    if let Some(trajectories) = trajectories {
         args.push("--trajectories".into());
         args.push(trajectories.to_string());
     }
@@ -105,6 +113,30 @@ pub fn learner_args(config: &RunConfig, grpc: &str) -> Vec<String> {
         ("--epochs", learner.epochs.map(|v| v.to_string())),
         ("--minibatches", learner.minibatches.map(|v| v.to_string())),
         ("--gamma", learner.gamma.map(|v| v.to_string())),
+        ("--bebold", learner.bebold.map(|v| v.to_string())),
+    ] {
+        if let Some(value) = value {
+            args.push(flag.into());
+            args.push(value);
+        }
+    }
+    // The BC-only evaluation after pre-training plays the run's env on its levels.
+    let env = &config.env;
+    let range = |levels: crate::config::Levels| {
+        format!("{}..{}", levels.start, levels.start + levels.count)
+    };
+    args.extend([
+        "--pretrain-eval-episodes".into(),
+        learner.pretrain_eval_episodes.to_string(),
+        "--train-levels".into(),
+        range(env.train_levels),
+    ]);
+    for (flag, value) in [
+        ("--test-levels", env.test_levels.map(range)),
+        ("--rng", env.rng.clone()),
+        ("--action-order", env.action_order.clone()),
+        ("--max-steps", env.max_steps.map(|v| v.to_string())),
+        ("--distribution-mode", env.distribution_mode.clone()),
     ] {
         if let Some(value) = value {
             args.push(flag.into());
@@ -198,7 +230,9 @@ mod tests {
 
     #[test]
     fn actors_split_the_slots_and_the_server_config_parses() {
-        let config = super::super::resolve::resolve(&[], None).unwrap().config;
+        let config = super::super::resolve::resolve(&[], Default::default())
+            .unwrap()
+            .config;
         let a1 = actor_args(&config, "grpc://x:1", 1, Some("hs-1"));
         assert!(a1.ends_with(&["--shm".to_string(), "hs-1".to_string()]));
         assert!(!actor_args(&config, "grpc://x:1", 1, None).contains(&"--shm".to_string()));
@@ -235,8 +269,10 @@ mod tests {
                 actor_args(&config, grpc, 0, Some("hs-1")),
             ];
             lines.extend(evaluator_args(&config, grpc));
-            if let Some(demos) = &config.demos {
-                lines.push(submit_args(demos, grpc));
+            if let Some(demos) = &config.demos
+                && let Some(dataset) = &demos.dataset
+            {
+                lines.push(submit_args(dataset, demos.trajectories, grpc));
             }
             for line in lines {
                 let argv = std::iter::once("headstart".to_owned()).chain(line.clone());
@@ -246,6 +282,6 @@ mod tests {
             }
             checked += 1;
         }
-        assert_eq!(checked, 60);
+        assert!(checked >= 64, "only {checked} configs checked");
     }
 }

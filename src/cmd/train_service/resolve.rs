@@ -13,15 +13,24 @@ pub const DEFAULT_CONFIG: &str = include_str!("default.toml");
 /// The default job stops here unless `--target-return` says otherwise.
 pub const DEFAULT_TARGET_RETURN: f64 = 0.8;
 
+/// When a run stops early. Both are judged on full windows only: `return_mean100` is null
+/// until 100 training episodes have finished, and a test return is a whole evaluation.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Targets {
+    /// Stop once the training return (`return_mean100`) reaches this.
+    pub train_return: Option<f64>,
+    /// Stop once the evaluator's test return (`test_return`) reaches this.
+    pub test_return: Option<f64>,
+}
+
 #[derive(Debug)]
 pub struct Resolved {
     pub config: RunConfig,
-    /// Stop once the server's return_mean100 reaches this.
-    pub target_return: Option<f64>,
+    pub targets: Targets,
 }
 
 /// Splits the positional inputs into a config path and overrides, applies them, checks.
-pub fn resolve(inputs: &[String], target_return: Option<f64>) -> anyhow::Result<Resolved> {
+pub fn resolve(inputs: &[String], asked: Targets) -> anyhow::Result<Resolved> {
     let (overrides, paths): (Vec<&String>, Vec<&String>) =
         inputs.iter().partition(|s| s.contains('='));
     if paths.len() > 1 {
@@ -48,15 +57,32 @@ pub fn resolve(inputs: &[String], target_return: Option<f64>) -> anyhow::Result<
     let merged = toml::to_string(&table)?;
     let config = RunConfig::parse(&merged).map_err(|e| bad_input(format!("{shown}: {e}")))?;
     check_runnable(&config)?;
-    let target_return = match target_return {
-        Some(t) if !t.is_finite() => return Err(bad_input("--target-return must be finite")),
+    for (flag, target) in [
+        ("--target-return", asked.train_return),
+        ("--target-test-return", asked.test_return),
+    ] {
+        if target.is_some_and(|t| !t.is_finite()) {
+            return Err(bad_input(format!("{flag} must be finite")));
+        }
+    }
+    if asked.test_return.is_some()
+        && (config.actors.eval_episodes == 0 || config.env.test_levels.is_none())
+    {
+        return Err(bad_input(
+            "--target-test-return needs an evaluator: set env.test_levels and actors.eval_episodes",
+        ));
+    }
+    let train_return = match asked.train_return {
         Some(t) => Some(t),
-        None if paths.is_empty() => Some(DEFAULT_TARGET_RETURN),
+        None if paths.is_empty() && asked.test_return.is_none() => Some(DEFAULT_TARGET_RETURN),
         None => None,
     };
     Ok(Resolved {
         config,
-        target_return,
+        targets: Targets {
+            train_return,
+            test_return: asked.test_return,
+        },
     })
 }
 
@@ -95,15 +121,35 @@ fn parse_value(raw: &str) -> toml::Value {
 
 /// What the run needs before any process starts: the demos dataset must exist.
 pub(super) fn check_runnable(config: &RunConfig) -> anyhow::Result<()> {
-    if let Some(demos) = &config.demos
-        && !demos.dataset.is_file()
+    if let Some(dataset) = config.dataset()
+        && !dataset.is_file()
     {
         return Err(bad_input(format!(
-            "demos.dataset {}: no such file (paths are relative to the working directory)",
-            demos.dataset.display()
+            "demos.dataset {}: no such file (paths are relative to the working directory){}",
+            dataset.display(),
+            how_to_make(dataset)
         )));
     }
     Ok(())
+}
+
+/// For a missing `data/paper/<Task>_<quality>.safetensors`: the command that collects it.
+fn how_to_make(dataset: &Path) -> String {
+    let Some(stem) = dataset.file_stem().and_then(|s| s.to_str()) else {
+        return String::new();
+    };
+    let Some((task, _quality)) = stem.split_once('_') else {
+        return String::new();
+    };
+    let config = format!("configs/rapid-{}.toml", task.to_lowercase());
+    if Path::new(&config).is_file() {
+        format!(
+            "; collect it with `headstart collect {config} --out-dir {}`",
+            dataset.parent().unwrap_or(Path::new(".")).display()
+        )
+    } else {
+        String::new()
+    }
 }
 
 /// The shm uplink's name for a run in `run_dir` (None: `--transport grpc`): this process's
@@ -157,22 +203,25 @@ mod tests {
 
     #[test]
     fn the_default_job_and_overrides() {
-        let run = resolve(&[], None).unwrap();
+        let run = resolve(&[], Targets::default()).unwrap();
         assert_eq!(run.config.actors.count, 2);
-        assert_eq!(run.target_return, Some(DEFAULT_TARGET_RETURN));
+        assert_eq!(run.targets.train_return, Some(DEFAULT_TARGET_RETURN));
         let run = resolve(
             &strings(&[
                 "actors.count=4",
                 "learner.total_frames=4096",
                 "env.task=DoorKey-5x5",
             ]),
-            Some(0.5),
+            Targets {
+                train_return: Some(0.5),
+                test_return: None,
+            },
         )
         .unwrap();
         assert_eq!(run.config.actors.count, 4);
         assert_eq!(run.config.learner.total_frames, 4096);
         assert_eq!(run.config.env.task, "DoorKey-5x5");
-        assert_eq!(run.target_return, Some(0.5));
+        assert_eq!(run.targets.train_return, Some(0.5));
     }
 
     #[test]
@@ -185,7 +234,7 @@ mod tests {
             &["env=3", "env.task=x"],
             &["=3"],
         ] {
-            let error = resolve(&strings(bad), None).unwrap_err();
+            let error = resolve(&strings(bad), Targets::default()).unwrap_err();
             assert!(
                 error.chain().any(|c| c.is::<crate::cmd::BadInput>()),
                 "{bad:?}: {error:#}"

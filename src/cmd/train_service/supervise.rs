@@ -20,7 +20,9 @@ use tokio_util::sync::CancellationToken;
 
 use super::children::{Children, Event, Role};
 use super::plan;
+use super::resolve::Targets;
 use crate::cmd::bad_input;
+use crate::cmd::collect::Threshold;
 use crate::config::RunConfig;
 
 /// A dead actor, learner or buffer server is restarted at most this many times.
@@ -30,12 +32,17 @@ const GRACE: Duration = Duration::from_secs(10);
 
 pub struct Launch {
     pub config: RunConfig,
-    pub target_return: Option<f64>,
+    pub targets: Targets,
     pub run_dir: PathBuf,
     pub listen: String,
     pub exe: PathBuf,
     /// The buffer server's shm uplink, which every actor sends over (None: gRPC).
     pub shm: Option<String>,
+    /// `headstart collect`: the learner exports the table at these training returns, and
+    /// the run stops after the last.
+    pub collect: Vec<Threshold>,
+    /// What each collected dataset's provenance carries beside its threshold and update.
+    pub provenance: Value,
 }
 
 /// What the run reached.
@@ -45,10 +52,19 @@ pub struct Outcome {
     pub updates: u64,
     pub frames: u64,
     pub return_mean100: Option<f64>,
+    /// Finished training episodes in the last row's window, and in all.
+    pub episodes_in_window: u64,
+    pub episodes_total: u64,
+    /// The last row's test return (the evaluator's latest whole evaluation).
+    pub test_return: Option<f64>,
     /// Seconds from the learner's start to the first row at or above the target.
     pub time_to_target_s: Option<f64>,
-    /// (frames, return_mean100) per update.
+    /// (frames, return_mean100) per update with a full window.
     pub curve: Vec<(f64, f64)>,
+    /// (frames, test_return) per update with an evaluation.
+    pub test_curve: Vec<(f64, f64)>,
+    /// `headstart collect`: the learner's `collected` events, in order.
+    pub collected: Vec<Value>,
 }
 
 pub fn print(value: &Value) {
@@ -151,7 +167,13 @@ async fn submit_demos(
     let Some(demos) = &launch.config.demos else {
         return Ok(true);
     };
-    children.spawn(Role::Submit, &plan::submit_args(demos, grpc))?;
+    let Some(dataset) = &demos.dataset else {
+        return Ok(true);
+    };
+    children.spawn(
+        Role::Submit,
+        &plan::submit_args(dataset, demos.trajectories, grpc),
+    )?;
     loop {
         let event = tokio::select! {
             event = children.next() => event,
@@ -162,7 +184,7 @@ async fn submit_demos(
                 Ok(s) if s.success() => Ok(true),
                 other => Err(anyhow::anyhow!(
                     "submitting {} failed ({}); see {}",
-                    demos.dataset.display(),
+                    dataset.display(),
                     describe(&other),
                     children.log_path(Role::Submit).display()
                 )),
@@ -185,6 +207,23 @@ fn spawn_learner(
     args.push(launch.run_dir.display().to_string());
     if fresh {
         args.push("--fresh".into());
+    }
+    if !launch.collect.is_empty() {
+        let join = |items: Vec<String>| items.join(",");
+        args.push("--collect-thresholds".into());
+        args.push(join(
+            launch.collect.iter().map(|t| t.value.to_string()).collect(),
+        ));
+        args.push("--collect-files".into());
+        args.push(join(
+            launch
+                .collect
+                .iter()
+                .map(|t| t.file.display().to_string())
+                .collect(),
+        ));
+        args.push("--collect-provenance".into());
+        args.push(launch.provenance.to_string());
     }
     children.spawn(Role::Learner, &args)
 }
@@ -287,11 +326,46 @@ async fn drive(
                         row["bc_loss"].as_f64().unwrap_or(f64::NAN),
                         started.elapsed().as_secs_f64()
                     ),
+                    // The BC-only numbers (the learner wrote the row to metrics.jsonl).
+                    Some("pretrain_eval") => {
+                        let test =
+                            match row.get("pretrain_eval_test_return").and_then(Value::as_f64) {
+                                Some(ret) => format!(", test levels {ret:.3}"),
+                                None => String::new(),
+                            };
+                        eprintln!(
+                            "[train] BC only: return {:.3} on training levels{test} ({} episodes each)",
+                            row["pretrain_eval_return"].as_f64().unwrap_or(f64::NAN),
+                            row["pretrain_eval_episodes"],
+                        );
+                        print(&Value::Object(row));
+                    }
                     Some("update") => {
                         row.remove("event");
                         let wall_s = started.elapsed().as_secs_f64();
-                        if record(outcome, &Value::Object(row), wall_s, launch.target_return) {
-                            outcome.reason = "target_return";
+                        if let Some(reason) =
+                            record(outcome, &Value::Object(row), wall_s, launch.targets)
+                        {
+                            outcome.reason = reason;
+                            return Ok(());
+                        }
+                    }
+                    Some("collected") => {
+                        eprintln!(
+                            "[collect] return_mean100 {} > {} at update {} ({} frames): {} ({} episodes, {} rows)",
+                            row["return_mean100"],
+                            row["threshold"],
+                            row["update"],
+                            row["frames"],
+                            row["file"].as_str().unwrap_or_default(),
+                            row["episodes"],
+                            row["rows"]
+                        );
+                        let last = row["remaining"].as_u64() == Some(0);
+                        print(&Value::Object(row.clone()));
+                        outcome.collected.push(Value::Object(row));
+                        if last {
+                            outcome.reason = "collected";
                             return Ok(());
                         }
                     }
@@ -371,27 +445,51 @@ async fn drive(
     }
 }
 
-/// Updates the outcome, prints the row and a progress line; true once the target is met.
-fn record(outcome: &mut Outcome, row: &Value, wall_s: f64, target: Option<f64>) -> bool {
+/// Updates the outcome, prints the row and a progress line; the target met, if one is.
+/// `return_mean100` is null until 100 training episodes have finished, so a partial window
+/// (the short, lucky episodes) never stops a run.
+fn record(
+    outcome: &mut Outcome,
+    row: &Value,
+    wall_s: f64,
+    targets: Targets,
+) -> Option<&'static str> {
     let frames = row["frames"].as_u64().unwrap_or(0);
     let ret = row["return_mean100"].as_f64();
+    let test = row["test_return"].as_f64();
     outcome.updates = row["update"].as_u64().unwrap_or(outcome.updates);
     outcome.frames = frames;
     outcome.return_mean100 = ret;
+    outcome.episodes_in_window = row["episodes_in_window"].as_u64().unwrap_or(0);
+    outcome.episodes_total = row["episodes_total"].as_u64().unwrap_or(0);
+    outcome.test_return = test;
     if let Some(ret) = ret {
         outcome.curve.push((frames as f64, ret));
     }
+    if let Some(test) = test {
+        outcome.test_curve.push((frames as f64, test));
+    }
     print(&json!({"event": "update", "row": row}));
+    let window = match ret {
+        Some(ret) => format!("{ret:.3}"),
+        None => format!("- ({}/100 episodes)", outcome.episodes_in_window),
+    };
+    let test_text = test.map(|t| format!(" | test {t:.3}")).unwrap_or_default();
     eprintln!(
-        "[train] update {} | frames {frames} | return_mean100 {:.3} | actors {} | demos {} rows | {:.0} fps | {wall_s:.0} s",
+        "[train] update {} | frames {frames} | return_mean100 {window}{test_text} | actors {} | demos {} rows | {:.0} fps | {wall_s:.0} s",
         outcome.updates,
-        ret.unwrap_or(f64::NAN),
         row["actors_alive"],
         row["demos_rows"],
         frames as f64 / wall_s.max(1e-9),
     );
-    let reached = matches!((target, ret), (Some(t), Some(r)) if r >= t);
-    if reached && outcome.time_to_target_s.is_none() {
+    let reached = if matches!((targets.train_return, ret), (Some(t), Some(r)) if r >= t) {
+        Some("target_return")
+    } else if matches!((targets.test_return, test), (Some(t), Some(r)) if r >= t) {
+        Some("target_test_return")
+    } else {
+        None
+    };
+    if reached.is_some() && outcome.time_to_target_s.is_none() {
         outcome.time_to_target_s = Some(wall_s);
     }
     reached

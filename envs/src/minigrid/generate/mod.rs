@@ -1,5 +1,5 @@
 //! Level generators, each a line-by-line port of its minigrid 3.2.0 `_gen_grid` so that the
-//! RNG is consumed in exactly the same order (spec/minigrid.md 4).
+//! RNG is consumed in exactly the same order (docs/MINIGRID.md 4).
 
 mod multi_room;
 mod obstructed_maze;

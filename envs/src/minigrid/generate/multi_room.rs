@@ -1,4 +1,4 @@
-//! MultiRoom: a chain of randomly sized rooms joined by doors (spec/minigrid.md 4.6).
+//! MultiRoom: a chain of randomly sized rooms joined by doors (docs/MINIGRID.md 4.6).
 //! MN12S10 needs ~70k draws per reset, so the room lists are reused across resets.
 
 use super::{Builder, GenerationFailed, Pos, UNPLACED};

@@ -1,4 +1,4 @@
-//! ObstructedMaze 1D and 2D families (spec/minigrid.md 4.3-4.5).
+//! ObstructedMaze 1D and 2D families (docs/MINIGRID.md 4.3-4.5).
 
 use super::room_grid::{DoorColor, RoomGrid};
 use super::{Builder, GenerationFailed};

@@ -1,5 +1,5 @@
 //! minigrid's `RoomGrid`: a rows x cols lattice of square rooms sharing walls, with door
-//! positions drawn for every internal wall up front (spec/minigrid.md 4.2).
+//! positions drawn for every internal wall up front (docs/MINIGRID.md 4.2).
 
 use super::{Builder, GenerationFailed, Pos};
 use crate::minigrid::object::{Cell, Color, DoorState};

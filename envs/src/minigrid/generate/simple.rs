@@ -1,4 +1,4 @@
-//! Empty, DoorKey and KeyCorridor (spec/minigrid.md 4.7).
+//! Empty, DoorKey and KeyCorridor (docs/MINIGRID.md 4.7).
 
 use super::room_grid::{DoorColor, RoomGrid};
 use super::{Builder, GenerationFailed};

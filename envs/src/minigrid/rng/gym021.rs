@@ -1,5 +1,5 @@
 //! gym 0.21's `seeding.np_random(seed)` (sha512-hashed seed into numpy's legacy MT19937
-//! `RandomState`) and `RandomState.randint(low, high)` (spec/minigrid.md 4.8b): the RNG that
+//! `RandomState`) and `RandomState.randint(low, high)` (docs/MINIGRID.md 4.8b): the RNG that
 //! generated the paper's levels. NEP 19 freezes this stream, so it never drifts.
 
 use sha2::{Digest, Sha512};

@@ -1,5 +1,5 @@
 //! numpy's `Generator(PCG64(SeedSequence(seed)))` and `Generator.integers(low, high)`, bit for
-//! bit (spec/minigrid.md 4.8a): what `env.reset(seed=s)` draws from in minigrid 3.x.
+//! bit (docs/MINIGRID.md 4.8a): what `env.reset(seed=s)` draws from in minigrid 3.x.
 
 /// PCG64's 128-bit LCG multiplier.
 const PCG_MULTIPLIER: u128 = 0x2360_ED05_1FC6_5DA4_4385_DF64_9FCC_F645;
