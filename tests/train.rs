@@ -312,12 +312,37 @@ fn a_run_stops_only_on_a_full_window_and_its_window_repeats() {
             })
             .collect()
     };
-    let (_, first) = window_run(&dir.join("a"), &["--target-return", "5"]);
-    let (_, second) = window_run(&dir.join("b"), &["--target-return", "5"]);
+    // With an evaluator: every version plays the same test episodes, so a version's test
+    // return repeats too (which versions a row shows depends on timing).
+    let evaluator = [
+        "--target-return",
+        "5",
+        "env.test_levels={ start = 20000, count = 50 }",
+        "actors.eval_episodes=2",
+    ];
+    let (_, first) = window_run(&dir.join("a"), &evaluator);
+    let (_, second) = window_run(&dir.join("b"), &evaluator);
     assert_eq!(first.len(), 20);
     assert!(
         first.last().unwrap()["return_mean100"].is_f64(),
         "the window filled"
     );
     assert_eq!(columns(&first), columns(&second));
+    let tests = |rows: &[Value]| -> std::collections::BTreeMap<u64, f64> {
+        rows.iter()
+            .filter_map(|r| {
+                Some((
+                    r["test_policy_version"].as_u64()?,
+                    r["test_return"].as_f64()?,
+                ))
+            })
+            .collect()
+    };
+    let (a, b) = (tests(&first), tests(&second));
+    assert!(!a.is_empty() && !b.is_empty(), "the evaluator reported");
+    let common: Vec<u64> = a.keys().filter(|v| b.contains_key(v)).copied().collect();
+    eprintln!("versions evaluated in both runs: {common:?}");
+    for version in common {
+        assert_eq!(a[&version], b[&version], "test return of version {version}");
+    }
 }

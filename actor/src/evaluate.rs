@@ -1,12 +1,11 @@
-//! The evaluator core: play a fixed number of episodes per env slot on held-out test levels
-//! and report the mean return and the success rate (pure, synchronous, no network).
+//! The evaluation core: play a policy on levels the caller fixes and report the mean
+//! return, the success rate and the length (pure, synchronous, no network).
 //!
-//! Two ways to play: [`evaluate`] (the evaluator role) resets one vector env and lets its
-//! level sampler pick every episode's level; [`evaluate_levels`] (`headstart eval`, the
-//! learner's BC-only evaluation) plays episode `i` on a level the caller fixes, from its own
-//! generator, sampled or greedy, so its results do not depend on how many run at once.
+//! [`evaluate_levels`] serves the evaluator role (every version on the same test episodes),
+//! `headstart eval` and the learner's BC-only evaluation: episode `i` plays a level the
+//! caller fixes, its actions from its own generator, sampled or greedy, so its results do
+//! not depend on how many run at once or on what was played before.
 
-use headstart_envs::VecEnv;
 use headstart_envs::minigrid::SeedRange;
 use headstart_policy::eval_slot_rng;
 use rand_pcg::Pcg64;
@@ -62,46 +61,6 @@ pub enum ActionChoice {
     Sampled,
     /// The most likely action (ties: the lowest index).
     Greedy,
-}
-
-/// Resets `env` and plays until every slot has finished `episodes_per_slot` episodes (later
-/// ones are ignored, so fast levels are not over-counted), actions sampled from `rngs[e]`.
-pub fn evaluate(
-    env: &mut dyn VecEnv,
-    policy: &Policy,
-    rngs: &mut [Pcg64],
-    episodes_per_slot: usize,
-) -> Result<Evaluation, ActorError> {
-    let n = env.num_envs();
-    if episodes_per_slot == 0 || rngs.len() != n {
-        return Err(ActorError::Config(format!(
-            "evaluation of {episodes_per_slot} episodes per slot over {n} envs with {} generators",
-            rngs.len()
-        )));
-    }
-    policy.check_fits(env.obs_shape().iter().product(), env.num_actions())?;
-    env.reset()?;
-    let mut done = vec![0usize; n];
-    let mut per_slot: Vec<Vec<EpisodeResult>> = vec![Vec::new(); n];
-    while done.iter().any(|&d| d < episodes_per_slot) {
-        let act = policy.act(env.observations(), rngs)?;
-        env.step(&act.actions)?;
-        let ended = (0..n).filter(|&e| env.terminated()[e] || env.truncated()[e]);
-        // The env reports finished episodes in slot order, one per slot that ended.
-        for (e, record) in ended.zip(env.finished_episodes()) {
-            if done[e] < episodes_per_slot {
-                per_slot[e].push(EpisodeResult {
-                    level: record.level_seed,
-                    episode_return: record.episode_return,
-                    success: record.success,
-                    length: record.length,
-                });
-            }
-            done[e] += 1;
-        }
-    }
-    let all: Vec<_> = per_slot.into_iter().flatten().collect();
-    Ok(Evaluation::of(policy.version(), &all))
 }
 
 /// The level of episode `episode` when episodes are spread over `levels`: `start + (episode

@@ -29,8 +29,7 @@ pub use config::{ActorConfig, Backoff, Role, SyncMode};
 pub use env::{build_env, build_level_env};
 pub use error::ActorError;
 pub use evaluate::{
-    ActionChoice, EpisodeResult, Evaluation, episode_level, evaluate, evaluate_levels,
-    spread_levels,
+    ActionChoice, EpisodeResult, Evaluation, episode_level, evaluate_levels, spread_levels,
 };
 pub use headstart_policy::Act;
 pub use policy::Policy;

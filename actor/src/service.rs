@@ -24,9 +24,9 @@ use tonic::Code;
 
 use crate::client::{Client, connect};
 use crate::config::{ActorConfig, Role, SyncMode};
-use crate::env::{BoxedEnv, build_env};
+use crate::env::{BoxedEnv, build_env, build_level_env};
 use crate::error::ActorError;
-use crate::evaluate::{Evaluation, evaluate};
+use crate::evaluate::{ActionChoice, Evaluation, evaluate_levels, spread_levels};
 use crate::policy::Policy;
 use crate::rng::{eval_slot_rng, slot_rng};
 use crate::rollout::collect_rollout;
@@ -310,7 +310,7 @@ async fn session(
         } => {
             evaluations(
                 client,
-                config.actor_id,
+                config,
                 *episodes_per_slot,
                 *max_evaluations,
                 shutdown,
@@ -663,10 +663,16 @@ async fn rollouts(
 
 /// Evaluates every new version and reports each result to the server (ReportEvaluation), so
 /// the learner's metrics rows carry `test_return`.
+///
+/// Every version plays the same `episodes_per_slot x envs` episodes: episode i on test level
+/// `start + i mod count`, its actions from its own generator (`evaluate_levels`). A version's
+/// test return is therefore a function of its weights and the run seed, not of how many
+/// versions this evaluator skipped or played before (which depends on timing): in sync
+/// mode a run's (`test_policy_version`, `test_return`) pairs repeat run to run.
 #[allow(clippy::too_many_arguments)]
 async fn evaluations(
     mut client: Client,
-    actor_id: u32,
+    config: &ActorConfig,
     episodes_per_slot: usize,
     max_evaluations: Option<u64>,
     shutdown: &CancellationToken,
@@ -681,17 +687,20 @@ async fn evaluations(
             Ok(None) => return Ok(Exit::Done),
             Err(failure) => return settle(failure),
         };
-        let mut worker = state
-            .worker
-            .take()
-            .expect("the worker is home between evaluations");
-        let (worker, evaluation) = tokio::task::spawn_blocking(move || {
-            let Worker { env, slots } = &mut worker;
-            let evaluation = evaluate(env.as_mut(), &policy, &mut slots.rngs, episodes_per_slot);
-            (worker, evaluation)
+        let levels = spread_levels(config.levels(), episodes_per_slot * config.num_envs);
+        let level_config = config.clone();
+        let evaluation = tokio::task::spawn_blocking(move || {
+            let results = evaluate_levels(
+                &policy,
+                &levels,
+                level_config.num_envs,
+                level_config.seed,
+                ActionChoice::Sampled,
+                |level| build_level_env(&level_config, level),
+            )?;
+            Ok::<_, ActorError>(Evaluation::of(policy.version(), &results))
         })
         .await?;
-        state.worker = Some(worker);
         let evaluation = evaluation?;
         tracing::info!(
             version = evaluation.policy_version,
@@ -704,7 +713,7 @@ async fn evaluations(
         state.report.evaluations.push(evaluation.clone());
         state.delay = state.initial_delay;
         let report = EvaluationReport {
-            actor_id,
+            actor_id: config.actor_id,
             policy_version: evaluation.policy_version,
             episodes: evaluation.episodes as u64,
             mean_return: evaluation.mean_return,

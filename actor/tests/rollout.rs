@@ -4,8 +4,8 @@
 
 use candle_core::Device;
 use headstart_actor::{
-    ActorConfig, Collected, Policy, Role, Slots, build_env, collect_rollout, eval_slot_rng,
-    evaluate, slot_rng,
+    ActionChoice, ActorConfig, Collected, Evaluation, Policy, Role, Slots, build_env,
+    build_level_env, collect_rollout, evaluate_levels, slot_rng, spread_levels,
 };
 use headstart_envs::VecEnv;
 use headstart_envs::minigrid::SeedRange;
@@ -299,10 +299,15 @@ fn evaluator_plays_test_levels_only_and_is_reproducible() {
         max_evaluations: Some(1),
     };
     config.validate().unwrap();
+    // As the evaluator role plays every version: 2 episodes per slot, spread over the test
+    // levels, 3 at a time.
     let run = || {
-        let (mut env, _) = build_env(&config).unwrap();
-        let mut rngs: Vec<Pcg64> = (0..3).map(|s| eval_slot_rng(17, s)).collect();
-        evaluate(env.as_mut(), &policy, &mut rngs, 2).unwrap()
+        let levels = spread_levels(config.levels(), 2 * 3);
+        let results = evaluate_levels(&policy, &levels, 3, 17, ActionChoice::Sampled, |level| {
+            build_level_env(&config, level)
+        })
+        .unwrap();
+        Evaluation::of(policy.version(), &results)
     };
     let evaluation = run();
     assert_eq!(evaluation.policy_version, 7);
