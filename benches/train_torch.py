@@ -329,7 +329,8 @@ def main():
                 phase["bc_s"] += time.perf_counter() - t
         updates += 1
         wall = time.perf_counter() - started
-        mean100 = float(np.mean(returns100)) if returns100 else None
+        # headstart's rule: a mean only over a full window of 100 finished episodes.
+        mean100 = float(np.mean(returns100)) if len(returns100) == 100 else None
         row = {"event": "update", "update": updates, "frames": frames, "wall_s": wall,
                "online_s": time.perf_counter() - t_online, "return_mean100": mean100,
                "episodes": episodes, "bc_loss": bc_loss,

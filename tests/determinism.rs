@@ -158,9 +158,9 @@ fn serial_with(
         run_dir.display().to_string(),
     ]);
     args.extend(extra.iter().map(|s| s.to_string()));
-    if !extra.contains(&"--max-steps") {
+    if !extra.contains(&"--max-frames") {
         args.extend([
-            "--max-steps".into(),
+            "--max-frames".into(),
             (steps_per_update * UPDATES).to_string(),
         ]);
     }
@@ -231,7 +231,7 @@ fn serial_resume_with_bc_continues_bit_identically() {
     let first = serial(
         &split,
         3,
-        &["--max-steps", &(2 * STEPS_PER_UPDATE).to_string()],
+        &["--max-frames", &(2 * STEPS_PER_UPDATE).to_string()],
     );
     assert_eq!(first[..], straight[..2]);
     let resumed = serial(&split, 3, &["--resume"]);

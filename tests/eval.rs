@@ -59,7 +59,7 @@ fn eval_of_a_serial_checkpoint_covers_the_levels_and_repeats() {
         "4",
         "--steps-per-update",
         "256",
-        "--max-steps",
+        "--max-frames",
         "1024",
         "--run-dir",
         run_dir,
@@ -203,7 +203,7 @@ fn a_serial_run_that_pretrains_writes_the_bc_only_row_first_and_keeps_it_on_resu
         "--run-dir",
         run.to_str().unwrap(),
     ];
-    serial(&[&base[..], &["--max-steps", "256"]].concat());
+    serial(&[&base[..], &["--max-frames", "256"]].concat());
     let rows = read_rows(&run.join("metrics.jsonl"));
     assert_eq!(rows.len(), 2, "{rows:?}");
     let row = &rows[0];
@@ -226,7 +226,7 @@ fn a_serial_run_that_pretrains_writes_the_bc_only_row_first_and_keeps_it_on_resu
     }
     assert_eq!(rows[1]["updates"], 1);
     // The resumed run drops rows past its checkpoint by `updates`; the BC-only row stays.
-    serial(&[&base[..], &["--max-steps", "512", "--resume"]].concat());
+    serial(&[&base[..], &["--max-frames", "512", "--resume"]].concat());
     let resumed = read_rows(&run.join("metrics.jsonl"));
     assert_eq!(resumed.len(), 3, "{resumed:?}");
     assert_eq!(resumed[0], rows[0]);

@@ -96,9 +96,9 @@ pub struct TrainArgs {
     /// Seeds parameter init, action sampling, minibatch shuffles, BC sampling and levels.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Stop after this many frames.
+    /// Stop after this many frames (`--max-steps` is the episode limit everywhere else).
     #[arg(long, default_value_t = 10_000_000)]
-    pub max_steps: u64,
+    pub max_frames: u64,
     /// Output folder (default `runs/serial-<task>-s<seed>`).
     #[arg(long)]
     pub run_dir: Option<PathBuf>,
@@ -212,7 +212,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             seed: args.seed,
         },
         steps_per_update: args.steps_per_update,
-        max_frames: args.max_steps,
+        max_frames: args.max_frames,
     };
     config
         .learner
@@ -327,7 +327,7 @@ fn drive<E: VecEnv>(
         })?;
         let mut run = SerialRun::resume(&bytes, env, &device, demo_buffer(&mut demos))
             .map_err(|e| resume_error(&checkpoint, e))?;
-        // The checkpoint must come from a run with these arguments (only --max-steps may change).
+        // The checkpoint must come from a run with these arguments (only --max-frames may change).
         let saved = SerialConfig {
             max_frames: config.max_frames,
             ..run.config().clone()

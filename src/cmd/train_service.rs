@@ -142,7 +142,7 @@ impl Service<'_> {
             listen: listen.to_owned(),
             exe: std::env::current_exe().context("locating this executable")?,
             shm,
-            collect,
+            collect: collect.clone(),
             provenance,
         };
         // One thread: the children's PR_SET_PDEATHSIG follows the thread that spawned them.
@@ -153,7 +153,7 @@ impl Service<'_> {
         let outcome = runtime.block_on(supervise::run(launch))?;
         let curve = run_dir.join("curve.png");
         super::plot::write_curve(&outcome.curve, &outcome.test_curve, &title, &curve)?;
-        let summary = json!({
+        let mut summary = json!({
             "event": "stopped",
             "reason": outcome.reason,
             "run_dir": run_dir.display().to_string(),
@@ -164,8 +164,10 @@ impl Service<'_> {
             "episodes_total": outcome.episodes_total,
             "test_return": outcome.test_return,
             "time_to_target_s": outcome.time_to_target_s,
-            "collected": outcome.collected,
         });
+        if !collect.is_empty() {
+            summary["collected"] = outcome.collected.clone().into();
+        }
         std::fs::write(run_dir.join("summary.json"), format!("{summary}\n"))?;
         supervise::print(&summary);
         Ok(outcome)
