@@ -13,6 +13,17 @@ pub struct ActionSample {
     pub log_probs: Vec<f32>,
 }
 
+/// Rows of a `[B, num_actions]` logits buffer; a shape no action byte can index is an error.
+fn logit_rows(logits: &[f32], num_actions: usize) -> Result<usize, PolicyError> {
+    if num_actions == 0 || num_actions > 256 || !logits.len().is_multiple_of(num_actions) {
+        return Err(PolicyError::LogitsShape {
+            len: logits.len(),
+            num_actions,
+        });
+    }
+    Ok(logits.len() / num_actions)
+}
+
 /// Draws one action per row of `logits` (`[B, num_actions]`, row-major) by inverse CDF on
 /// the softmax, one uniform draw per row. The log-probability is the log-softmax of the
 /// chosen action, computed in f64 with the max subtracted.
@@ -21,13 +32,7 @@ pub fn sample_actions(
     num_actions: usize,
     rng: &mut Pcg64,
 ) -> Result<ActionSample, PolicyError> {
-    if num_actions == 0 || num_actions > 256 || !logits.len().is_multiple_of(num_actions) {
-        return Err(PolicyError::LogitsShape {
-            len: logits.len(),
-            num_actions,
-        });
-    }
-    let rows = logits.len() / num_actions;
+    let rows = logit_rows(logits, num_actions)?;
     let mut actions = Vec::with_capacity(rows);
     let mut log_probs = Vec::with_capacity(rows);
     let mut probs = vec![0f64; num_actions];
@@ -58,13 +63,7 @@ pub fn sample_actions(
 /// to the lowest index) and its log-probability, as [`sample_actions`] computes it: the
 /// greedy policy, which evaluations can ask for instead of sampling.
 pub fn greedy_actions(logits: &[f32], num_actions: usize) -> Result<ActionSample, PolicyError> {
-    if num_actions == 0 || num_actions > 256 || !logits.len().is_multiple_of(num_actions) {
-        return Err(PolicyError::LogitsShape {
-            len: logits.len(),
-            num_actions,
-        });
-    }
-    let rows = logits.len() / num_actions;
+    let rows = logit_rows(logits, num_actions)?;
     let mut actions = Vec::with_capacity(rows);
     let mut log_probs = Vec::with_capacity(rows);
     for row in logits.chunks_exact(num_actions) {

@@ -67,16 +67,24 @@ pub struct EvalArgs {
     /// Print one JSON object instead of the summary and table.
     #[arg(long)]
     pub json: bool,
-    /// MiniGrid level RNG backend: numpy or gym021 (default: the run config's, else numpy).
+    #[command(flatten)]
+    pub env: EnvFlags,
+}
+
+/// The settings an evaluated env's levels depend on beside its task, as flags: `headstart
+/// eval` (unset: the run config's) and the learner's BC-only evaluation (the actors').
+#[derive(Args, Debug, Clone, Default)]
+pub struct EnvFlags {
+    /// MiniGrid level RNG backend: numpy or gym021 (eval: the run config's, else numpy).
     #[arg(long)]
     pub rng: Option<String>,
-    /// MiniGrid action order: upstream or paper (default: the run config's, else upstream).
+    /// MiniGrid action order: upstream or paper (eval: the run config's, else upstream).
     #[arg(long)]
     pub action_order: Option<String>,
-    /// MiniGrid episode time limit instead of the task's (default: the run config's).
+    /// MiniGrid episode time limit instead of the task's (eval: the run config's).
     #[arg(long)]
     pub max_steps: Option<u32>,
-    /// Procgen level distribution (default: the run config's, else easy).
+    /// Procgen level distribution (eval: the run config's, else easy).
     #[arg(long)]
     pub distribution_mode: Option<String>,
 }
@@ -423,11 +431,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     };
     let env = EnvSettings::parse(
         &task,
-        pick(&args.rng, env_config.map(|e| &e.rng)).as_deref(),
-        pick(&args.action_order, env_config.map(|e| &e.action_order)).as_deref(),
-        args.max_steps.or(env_config.and_then(|e| e.max_steps)),
+        pick(&args.env.rng, env_config.map(|e| &e.rng)).as_deref(),
+        pick(&args.env.action_order, env_config.map(|e| &e.action_order)).as_deref(),
+        args.env.max_steps.or(env_config.and_then(|e| e.max_steps)),
         pick(
-            &args.distribution_mode,
+            &args.env.distribution_mode,
             env_config.map(|e| &e.distribution_mode),
         )
         .as_deref(),

@@ -108,18 +108,9 @@ pub struct LearnerArgs {
     /// Held-out test levels `A..B` the BC-only evaluation also plays.
     #[arg(long)]
     pub test_levels: Option<String>,
-    /// The BC-only evaluation's MiniGrid level RNG: numpy or gym021 (the actors').
-    #[arg(long)]
-    pub rng: Option<String>,
-    /// The BC-only evaluation's MiniGrid action order: upstream or paper (the actors').
-    #[arg(long)]
-    pub action_order: Option<String>,
-    /// The BC-only evaluation's MiniGrid episode time limit, when not the task's.
-    #[arg(long)]
-    pub max_steps: Option<u32>,
-    /// The BC-only evaluation's Procgen level distribution.
-    #[arg(long)]
-    pub distribution_mode: Option<String>,
+    /// The BC-only evaluation's env settings (the actors').
+    #[command(flatten)]
+    pub env: super::eval::EnvFlags,
     /// Collection (`headstart collect`): export the demos table the first time the
     /// training return exceeds each of these (ascending), ...
     #[arg(long, value_delimiter = ',')]
@@ -141,10 +132,10 @@ pub struct LearnerArgs {
 fn pretrain_eval_settings(args: &LearnerArgs) -> anyhow::Result<Option<super::eval::PretrainEval>> {
     let env = super::eval::EnvSettings::parse(
         &args.task,
-        args.rng.as_deref(),
-        args.action_order.as_deref(),
-        args.max_steps,
-        args.distribution_mode.as_deref(),
+        args.env.rng.as_deref(),
+        args.env.action_order.as_deref(),
+        args.env.max_steps,
+        args.env.distribution_mode.as_deref(),
     )?;
     super::eval::PretrainEval::parse(
         env,
