@@ -46,7 +46,13 @@ impl BeBold {
         let (steps, envs, len) = (rollout.num_steps, rollout.num_envs, rollout.obs_len);
         let obs = |i: usize| &rollout.obs[i * len..(i + 1) * len];
         for i in 0..steps * envs {
-            *self.counts.entry(obs(i).into()).or_insert(0) += 1;
+            // A key is allocated only for an observation never seen before.
+            match self.counts.get_mut(obs(i)) {
+                Some(count) => *count += 1,
+                None => {
+                    self.counts.insert(obs(i).into(), 1);
+                }
+            }
         }
         if self.visited.len() != envs {
             self.visited = vec![HashSet::new(); envs];
@@ -68,7 +74,8 @@ impl BeBold {
                 let mut intrinsic = 0.0;
                 if !ended && t + 1 < steps {
                     let next = obs(i + envs);
-                    if seen.insert(next.into()) {
+                    if !seen.contains(next) {
+                        seen.insert(next.into());
                         intrinsic = (inverse(next) - inverse(here)).max(0.0);
                     }
                 }

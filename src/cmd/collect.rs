@@ -19,9 +19,9 @@ use anyhow::Context;
 use clap::Args;
 use headstart_buffer_server::demos::dataset::dataset_metadata;
 use headstart_envs::minigrid::Task;
+use headstart_proto::client::Client;
 use headstart_proto::dataset::{DatasetSource, DatasetWriter, EpisodeRef};
 use headstart_proto::v1::ExportDemosRequest;
-use headstart_proto::v1::buffer_server_client::BufferServerClient;
 use serde_json::{Value, json};
 
 use super::bad_input;
@@ -195,17 +195,11 @@ impl Collector {
 
     /// Exports the server's table as each due threshold's dataset (the same table for
     /// thresholds one update passes together); returns one `collected` event each.
-    pub async fn export_due<T>(
+    pub async fn export_due(
         &mut self,
-        client: &mut BufferServerClient<T>,
+        client: &mut Client,
         row: &Value,
-    ) -> anyhow::Result<Vec<Value>>
-    where
-        T: tonic::client::GrpcService<tonic::body::Body>,
-        T::Error: Into<tonic::codegen::StdError>,
-        T::ResponseBody: tonic::codegen::Body<Data = bytes::Bytes> + Send + 'static,
-        <T::ResponseBody as tonic::codegen::Body>::Error: Into<tonic::codegen::StdError> + Send,
-    {
+    ) -> anyhow::Result<Vec<Value>> {
         let due = self.due(row["return_mean100"].as_f64()).to_vec();
         if due.is_empty() {
             return Ok(Vec::new());
