@@ -104,7 +104,7 @@ pub struct DemosSection {
     /// Dataset file (`docs/datasets.md`), relative to the working directory.
     #[serde(default)]
     pub dataset: Option<PathBuf>,
-    /// Low-data runs: use only the first N trajectories (one per level in the paper).
+    /// Low-data runs: one trajectory on each of the dataset's first N levels (Appendix B).
     #[serde(default)]
     pub trajectories: Option<usize>,
     /// Capacity in (s,a) rows.

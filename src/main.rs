@@ -52,6 +52,8 @@ enum Command {
     Plot(cmd::plot::PlotArgs),
     /// A live run at a glance from the buffer server's Stats (`--json`: one JSON line).
     Status(cmd::status::StatusArgs),
+    /// Run every config x seed as `train` runs, N at a time, resumable (`--dry-run`: list).
+    Sweep(cmd::sweep::SweepArgs),
     /// Train a policy: buffer server + learner + actors from a run config (`--serial`: one process).
     Train(cmd::train::TrainArgs),
 }
@@ -71,6 +73,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => cmd::eval::run(args),
         Command::Plot(args) => cmd::plot::run(args),
         Command::Status(args) => cmd::status::run(args),
+        Command::Sweep(args) => cmd::sweep::run(args),
         Command::Train(args) => cmd::train::run(args),
     };
     match result {

@@ -431,7 +431,7 @@ fn cli_bad_input_exits_with_code_2() {
         "4",
     ]);
     assert_eq!(too_many.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&too_many.stderr).contains("holds only 3 episodes"));
+    assert!(String::from_utf8_lossy(&too_many.stderr).contains("holds only 3 levels"));
     let subset = json_out(&headstart(&[
         "demos",
         "submit",

@@ -57,3 +57,20 @@ fn single_length_gives_one_bin_and_empty_gives_zeros() {
     );
     assert!(empty.length_histogram.is_empty());
 }
+
+#[test]
+fn low_data_subsets_take_one_trajectory_per_level() {
+    // The collected MN12S10 90% buffer opens with levels 5461, 9702, 8274, 5461 (again),
+    // 5474: four levels take episodes 0, 1, 2 and 4, not the first four episodes.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../data/paper/MN12S10_90.safetensors");
+    let reader = headstart_proto::dataset::DatasetReader::open(&path).unwrap();
+    assert_eq!(&reader.level_seeds()[..5], &[5461, 9702, 8274, 5461, 5474]);
+    assert_eq!(reader.one_per_level(4), Some(vec![0, 1, 2, 4]));
+    let picked = reader.one_per_level(20).unwrap();
+    let levels: std::collections::HashSet<u64> =
+        picked.iter().map(|&i| reader.level_seeds()[i]).collect();
+    assert_eq!(levels.len(), 20);
+    let all_levels: std::collections::HashSet<&u64> = reader.level_seeds().iter().collect();
+    assert_eq!(reader.one_per_level(all_levels.len() + 1), None);
+}

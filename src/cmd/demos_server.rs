@@ -22,8 +22,8 @@ pub struct SubmitArgs {
     /// Buffer server, grpc://HOST:PORT.
     #[arg(long)]
     pub server: String,
-    /// Submit only the dataset's first N episodes (the paper's low-data runs: one
-    /// trajectory per level, 1 to 20 levels).
+    /// Submit one trajectory on each of the dataset's first N levels (the paper's low-data
+    /// runs, Appendix B: 1 to 20 levels; the first trajectory of each level in file order).
     #[arg(long, value_name = "N")]
     pub trajectories: Option<usize>,
     /// Bearer token for the server's write RPCs.
@@ -34,17 +34,17 @@ pub struct SubmitArgs {
 pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     let mut reader = DatasetReader::open(&args.file).map_err(|e| bad_input(e.to_string()))?;
     let header = episode_header(reader.metadata());
-    let episodes = match args.trajectories {
-        None => reader.num_episodes(),
+    let picked: Vec<usize> = match args.trajectories {
+        None => (0..reader.num_episodes()).collect(),
         Some(0) => return Err(bad_input("--trajectories must be at least 1")),
-        Some(n) if n > reader.num_episodes() => {
-            return Err(bad_input(format!(
-                "--trajectories {n}: {} holds only {} episodes",
+        Some(n) => reader.one_per_level(n).ok_or_else(|| {
+            let levels: std::collections::HashSet<_> = reader.level_seeds().iter().collect();
+            bad_input(format!(
+                "--trajectories {n}: {} holds only {} levels (one trajectory per level is taken)",
                 args.file.display(),
-                reader.num_episodes()
-            )));
-        }
-        Some(n) => n,
+                levels.len()
+            ))
+        })?,
     };
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async {
@@ -58,8 +58,10 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
         // larger than memory).
         let (tx, rx) = tokio::sync::mpsc::channel::<Episode>(16);
         let reading = tokio::task::spawn_blocking(move || -> anyhow::Result<()> {
-            for episode in reader.episodes().take(episodes) {
-                let episode = episode.map_err(|e| bad_input(e.to_string()))?;
+            for index in picked {
+                let episode = reader
+                    .read_episode(index)
+                    .map_err(|e| bad_input(e.to_string()))?;
                 // The same messages `train --serial` fills its copy of the table with.
                 let message = demo_message(&header, episode);
                 if tx.blocking_send(message).is_err() {

@@ -15,10 +15,12 @@ pub mod env;
 pub mod env_bench;
 pub mod env_procgen;
 pub mod eval;
+pub mod figures;
 pub mod learner;
 pub mod learner_batch;
 pub mod plot;
 pub mod status;
+pub mod sweep;
 pub mod train;
 pub mod train_service;
 

@@ -2,6 +2,7 @@
 //! folder's `metrics.jsonl`; `headstart train` writes the same file at the end of a run.
 //! `--x wall` puts wall-clock seconds (the rows' `wall_s`) on the x axis instead
 //! (`curve-wall.png`); `--out F.png` draws all the runs into one chart with a legend.
+//! `--sweep DIR` draws the paper's figures from a sweep's runs instead (`figures.rs`).
 
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -15,8 +16,22 @@ use super::bad_input;
 #[derive(Args, Debug)]
 pub struct PlotArgs {
     /// Run folders holding a `metrics.jsonl`.
-    #[arg(required = true)]
+    #[arg(required_unless_present = "sweep", conflicts_with = "sweep")]
     pub runs: Vec<PathBuf>,
+    /// A `headstart sweep --out` folder: draw the paper's figures (mean +- std over seeds,
+    /// BC-only dashed) into `--out-dir`.
+    #[arg(long)]
+    pub sweep: Option<PathBuf>,
+    /// With --sweep: which figures (comma-separated; default all that have runs).
+    #[arg(long, value_delimiter = ',', requires = "sweep")]
+    pub figures: Vec<String>,
+    /// With --sweep: where the figures go.
+    #[arg(long, default_value = "docs/reproduction", requires = "sweep")]
+    pub out_dir: PathBuf,
+    /// With --sweep: print one JSON line per config (final return, BC-only return, frames
+    /// to the figure's threshold; mean +- std over seeds) instead of drawing.
+    #[arg(long, requires = "sweep")]
+    pub summary: bool,
     /// The x axis: `frames` or `wall` (seconds since the run started).
     #[arg(long, default_value = "frames")]
     pub x: XAxis,
@@ -87,6 +102,28 @@ fn folder_label(dir: &Path) -> String {
 }
 
 pub fn run(args: PlotArgs) -> anyhow::Result<()> {
+    if let Some(sweep) = &args.sweep {
+        if args.summary {
+            for line in super::figures::summaries(sweep)? {
+                println!("{line}");
+            }
+            return Ok(());
+        }
+        let drawn = super::figures::draw_figures(sweep, &args.figures, &args.out_dir)?;
+        if drawn.is_empty() {
+            return Err(bad_input(format!(
+                "{}: no finished run of any figure's configs",
+                sweep.display()
+            )));
+        }
+        for (figure, path, configs) in drawn {
+            println!(
+                "{}",
+                serde_json::json!({"figure": figure, "png": path.display().to_string(), "configs": configs})
+            );
+        }
+        return Ok(());
+    }
     if let Some(out) = &args.out {
         let series = args
             .runs
@@ -194,7 +231,7 @@ fn read_rows(metrics: &Path) -> anyhow::Result<Vec<(f64, f64, f64)>> {
 }
 
 /// Colours of the series in a chart, in order.
-const PALETTE: [RGBColor; 6] = [
+pub const PALETTE: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),

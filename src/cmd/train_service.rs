@@ -20,7 +20,7 @@
 
 mod children;
 mod plan;
-mod resolve;
+pub(crate) mod resolve;
 mod supervise;
 
 use std::path::Path;

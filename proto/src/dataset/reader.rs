@@ -255,6 +255,19 @@ impl DatasetReader {
         })
     }
 
+    /// The paper's low-data selection (Appendix B: one trajectory per level, N levels): the
+    /// first episode of each of the first `levels` distinct levels, in file order. `None`
+    /// when the file holds fewer distinct levels. Taking the first N episodes instead would
+    /// give fewer levels wherever a level has several trajectories (90% buffers hold ~2).
+    pub fn one_per_level(&self, levels: usize) -> Option<Vec<usize>> {
+        let mut seen = std::collections::HashSet::new();
+        let picked: Vec<usize> = (0..self.num_episodes())
+            .filter(|&index| seen.insert(self.level_seeds[index]))
+            .take(levels)
+            .collect();
+        (picked.len() == levels).then_some(picked)
+    }
+
     /// Iterates over all episodes in order, reading observations lazily.
     pub fn episodes(&mut self) -> impl Iterator<Item = Result<Episode>> + '_ {
         (0..self.num_episodes()).map(move |index| self.read_episode(index))
