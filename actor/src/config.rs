@@ -36,21 +36,7 @@ pub enum Role {
     },
 }
 
-/// Reconnect delays: `initial`, doubled after every failed attempt, at most `max`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Backoff {
-    pub initial: Duration,
-    pub max: Duration,
-}
-
-impl Default for Backoff {
-    fn default() -> Self {
-        Self {
-            initial: Duration::from_millis(100),
-            max: Duration::from_secs(5),
-        }
-    }
-}
+pub use headstart_proto::client::Backoff;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct ActorConfig {

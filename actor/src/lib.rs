@@ -23,7 +23,6 @@ pub mod rollout;
 pub mod service;
 pub mod slots;
 pub mod uplink;
-pub mod weights;
 
 pub use config::{ActorConfig, Backoff, Role, SyncMode};
 pub use env::{build_env, build_level_env};

@@ -12,9 +12,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
+use headstart_proto::client::retryable;
 use headstart_proto::v1::{
     EpisodeBatch, EvaluationReport, Heartbeat, RolloutChunk, WatchWeightsRequest,
 };
+use headstart_proto::weights::Reassembler;
 use headstart_transport::{AnyPublisher, Publisher};
 use serde::Serialize;
 use tokio::sync::{mpsc, watch};
@@ -32,7 +34,6 @@ use crate::rng::{eval_slot_rng, slot_rng};
 use crate::rollout::collect_rollout;
 use crate::slots::Slots;
 use crate::uplink::{Outbox, Sent};
-use crate::weights::Reassembler;
 
 /// What an actor did, returned when it stops.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -152,7 +153,7 @@ pub async fn run_with_events(
                     _ = tokio::time::sleep(delay) => {}
                     _ = shutdown.cancelled() => break,
                 }
-                state.delay = (delay * 2).min(config.backoff.max);
+                state.delay = config.backoff.next(delay);
             }
         }
     }
@@ -204,17 +205,10 @@ enum Failure {
 }
 
 fn rpc_failure(call: &'static str, status: tonic::Status) -> Failure {
-    match status.code() {
-        Code::InvalidArgument
-        | Code::FailedPrecondition
-        | Code::Unauthenticated
-        | Code::PermissionDenied
-        | Code::Unimplemented
-        | Code::OutOfRange
-        | Code::NotFound
-        | Code::AlreadyExists
-        | Code::DataLoss => Failure::Fatal(ActorError::Rejected { call, status }),
-        _ => Failure::Retry(ActorError::Rejected { call, status }),
+    if retryable(&status) {
+        Failure::Retry(ActorError::Rejected { call, status })
+    } else {
+        Failure::Fatal(ActorError::Rejected { call, status })
     }
 }
 
@@ -345,7 +339,7 @@ async fn follow_weights(
         },
         _ = session.cancelled() => return Failure::Retry(ActorError::Internal("session ended".into())),
     };
-    let mut reassembler = Reassembler::default();
+    let mut reassembler = Reassembler::stream();
     loop {
         let message = tokio::select! {
             message = stream.message() => message,
@@ -364,7 +358,7 @@ async fn follow_weights(
         let published = match reassembler.push(chunk) {
             Ok(Some(published)) => published,
             Ok(None) => continue,
-            Err(error) => return Failure::Fatal(error),
+            Err(error) => return Failure::Fatal(ActorError::Weights(error.to_string())),
         };
         let built = tokio::task::spawn_blocking(move || {
             Policy::from_safetensors(published.version, &published.safetensors)

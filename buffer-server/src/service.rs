@@ -26,7 +26,7 @@ use crate::rollouts::RolloutQueue;
 use crate::roster::Roster;
 use crate::store::{DemoStore, SubmitError};
 use crate::validate::ValidationError;
-use crate::weights::{self, Assembler, WeightsTable};
+use crate::weights::{Incoming, WeightsTable};
 
 /// Largest BC batch one SampleDemos call may ask for.
 pub const MAX_SAMPLE_BATCH: u32 = 1 << 20;
@@ -331,11 +331,11 @@ impl BufferServer for BufferService {
     ) -> Result<Response<PublishAck>, Status> {
         auth::require(&request)?;
         let mut stream = request.into_inner();
-        let mut assembler = Assembler::default();
+        let mut incoming = Incoming::default();
         while let Some(chunk) = stream.message().await? {
-            assembler.push(chunk).map_err(invalid)?;
+            incoming.push(chunk).map_err(invalid)?;
         }
-        let weights = assembler.finish().map_err(invalid)?;
+        let weights = incoming.finish().map_err(invalid)?;
         let version = self.shared.weights.publish(weights).map_err(invalid)?;
         Ok(Response::new(PublishAck { version }))
     }
@@ -373,7 +373,7 @@ impl BufferServer for BufferService {
                 if let Some(weights) = current
                     && sent.is_none_or(|v| weights.version > v)
                 {
-                    for chunk in weights::to_chunks(&weights) {
+                    for chunk in headstart_proto::weights::to_chunks(&weights) {
                         if tx.send(Ok(chunk)).await.is_err() {
                             return; // the actor went away
                         }

@@ -235,7 +235,7 @@ pub async fn send_weights(
         if let Some(weights) = current
             && sent.is_none_or(|v| weights.version > v)
         {
-            for chunk in crate::weights::to_chunks(&weights) {
+            for chunk in headstart_proto::weights::to_chunks(&weights) {
                 if let Err(error) = publisher.send(chunk.encode_to_vec().into()).await {
                     tracing::warn!(%error, "shm weights subscriber went away");
                     return;

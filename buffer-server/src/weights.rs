@@ -2,14 +2,11 @@
 
 use std::sync::Arc;
 
-use bytes::Bytes;
 use headstart_proto::v1::{Weights, WeightsChunk};
+use headstart_proto::weights::Reassembler;
 use tokio::sync::watch;
 
 use crate::validate::ValidationError;
-
-/// Chunk size of `WatchWeights` streams.
-pub const CHUNK_BYTES: usize = 1 << 20;
 
 #[derive(Debug)]
 pub struct WeightsTable {
@@ -70,109 +67,62 @@ impl WeightsTable {
     }
 }
 
-/// Splits weights into chunks of at most [`CHUNK_BYTES`]; the first carries the model spec.
-/// Empty weights still give one (empty) chunk.
-pub fn to_chunks(weights: &Weights) -> Vec<WeightsChunk> {
-    let blob = &weights.safetensors;
-    let total_len = blob.len() as u64;
-    let mut chunks = Vec::new();
-    let mut offset = 0;
-    loop {
-        let end = (offset + CHUNK_BYTES).min(blob.len());
-        chunks.push(WeightsChunk {
-            version: weights.version,
-            model_spec: if offset == 0 {
-                weights.model_spec.clone()
-            } else {
-                None
-            },
-            offset: offset as u64,
-            total_len,
-            data: blob.slice(offset..end),
-        });
-        offset = end;
-        if offset >= blob.len() {
-            return chunks;
+/// The one version a PublishWeights stream carries: its chunks joined by the protocol's
+/// [`Reassembler`], then checked against what the table serves (a model spec, some bytes).
+#[derive(Debug)]
+pub struct Incoming {
+    reassembler: Reassembler,
+    complete: Option<Weights>,
+    chunks: usize,
+}
+
+impl Default for Incoming {
+    fn default() -> Self {
+        Self {
+            reassembler: Reassembler::single(),
+            complete: None,
+            chunks: 0,
         }
     }
 }
 
-/// Reassembles one published version from its chunks, checking that they agree and are
-/// contiguous.
-#[derive(Debug, Default)]
-pub struct Assembler {
-    version: Option<u64>,
-    total_len: u64,
-    model_spec: Option<headstart_proto::v1::ModelSpec>,
-    data: Vec<u8>,
-    chunks: usize,
-}
-
-impl Assembler {
+impl Incoming {
     pub fn push(&mut self, chunk: WeightsChunk) -> Result<(), ValidationError> {
-        let index = self.chunks;
-        let place = format!("weights chunk {index}");
-        match self.version {
-            None => {
-                if chunk.model_spec.is_none() {
-                    return Err(ValidationError(format!("{place}: model_spec is missing")));
-                }
-                self.version = Some(chunk.version);
-                self.total_len = chunk.total_len;
-                self.model_spec = chunk.model_spec;
-            }
-            Some(version) => {
-                if chunk.version != version || chunk.total_len != self.total_len {
-                    return Err(ValidationError(format!(
-                        "{place}: version {} / total_len {} differ from the first chunk's {version} / {}",
-                        chunk.version, chunk.total_len, self.total_len
-                    )));
-                }
-            }
+        if self.chunks == 0 && chunk.model_spec.is_none() {
+            return Err(ValidationError(
+                "weights chunk 0: model_spec is missing".into(),
+            ));
         }
-        if chunk.offset != self.data.len() as u64 {
-            return Err(ValidationError(format!(
-                "{place}: offset {} but {} bytes came before it",
-                chunk.offset,
-                self.data.len()
-            )));
-        }
-        if self.data.len() as u64 + chunk.data.len() as u64 > self.total_len {
-            return Err(ValidationError(format!(
-                "{place}: data runs past total_len {}",
-                self.total_len
-            )));
-        }
-        self.data.extend_from_slice(&chunk.data);
         self.chunks += 1;
+        if let Some(weights) = self
+            .reassembler
+            .push(chunk)
+            .map_err(|e| ValidationError(e.to_string()))?
+        {
+            self.complete = Some(weights);
+        }
         Ok(())
     }
 
     pub fn finish(self) -> Result<Weights, ValidationError> {
-        let Some(version) = self.version else {
-            return Err(ValidationError("weights: the stream held no chunks".into()));
+        let Some(weights) = self.complete else {
+            return Err(ValidationError(if self.chunks == 0 {
+                "weights: the stream held no chunks".into()
+            } else {
+                "weights: the stream ended before total_len bytes arrived".into()
+            }));
         };
-        if self.data.len() as u64 != self.total_len {
-            return Err(ValidationError(format!(
-                "weights: {} bytes received, total_len says {}",
-                self.data.len(),
-                self.total_len
-            )));
-        }
-        if self.data.is_empty() {
+        if weights.safetensors.is_empty() {
             return Err(ValidationError("weights: safetensors is empty".into()));
         }
-        Ok(Weights {
-            version,
-            model_spec: self.model_spec,
-            safetensors: Bytes::from(self.data),
-        })
+        Ok(weights)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use bytes::Bytes;
 
     fn weights(version: u64, byte: u8) -> Weights {
         Weights {

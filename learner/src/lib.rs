@@ -1,4 +1,5 @@
-//! PPO, behaviour cloning, pre-training, checkpoints, serial training.
+//! PPO, behaviour cloning, pre-training, checkpoints, serial training, and the learner role
+//! of a distributed run ([`service`]).
 //!
 //! Reading order: [`config`] (Table A) -> [`rollout`] (what a batch holds) -> [`gae`] ->
 //! [`ppo`] (the loss) -> [`learner`] (the update loop, BC steps) -> [`checkpoint`] ->
@@ -18,6 +19,7 @@ pub mod metrics;
 pub mod ppo;
 pub mod rollout;
 pub mod serial;
+pub mod service;
 
 pub use bc::{DemoBatch, DemoSource, DemoTable};
 pub use config::{BcConfig, PpoConfig};

@@ -1,5 +1,9 @@
 //! Connecting to a buffer server (the one client every role uses): `grpc://host:port` (or `host:port`, `http://host:port`)
-//! with the 64 MiB message limits on both directions, and an optional bearer token.
+//! with the 64 MiB message limits on both directions, and an optional bearer token; which
+//! failed calls are worth retrying ([`retryable`]) and how long to wait between attempts
+//! ([`Backoff`]).
+
+use std::time::Duration;
 
 use crate::MAX_MESSAGE_BYTES;
 use crate::v1::buffer_server_client::BufferServerClient;
@@ -77,4 +81,63 @@ pub async fn connect(address: &str, token: Option<&str>) -> Result<Client, Clien
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES),
     )
+}
+
+/// Whether a failed call is worth making again on a fresh connection: the server is gone
+/// or going (a restart, a broken HTTP/2 session, a timeout), or it shed load. A refusal
+/// that a retry cannot change (bad input, auth, an unknown call, a message over the size
+/// limit, a missing resource) is not.
+///
+/// `ResourceExhausted` is retried: the buffer server never returns it itself, and tonic
+/// returns it only for overload (the load-shed layer's "too many active requests", h2's
+/// `ENHANCE_YOUR_CALM`) and for a decompression past the size limit, which this project
+/// does not use (it sends nothing compressed). Overload passes; a message over the size
+/// limit is `OutOfRange`, which is fatal. (The learner used to treat it as fatal and the
+/// actors as retryable; one answer now holds for every role.)
+pub fn retryable(status: &tonic::Status) -> bool {
+    use tonic::Code;
+    match status.code() {
+        Code::Unavailable
+        | Code::Unknown
+        | Code::Cancelled
+        | Code::Aborted
+        | Code::DeadlineExceeded
+        | Code::Internal
+        | Code::ResourceExhausted => true,
+        Code::Ok
+        | Code::InvalidArgument
+        | Code::FailedPrecondition
+        | Code::Unauthenticated
+        | Code::PermissionDenied
+        | Code::Unimplemented
+        | Code::OutOfRange
+        | Code::NotFound
+        | Code::AlreadyExists
+        | Code::DataLoss => false,
+    }
+}
+
+/// Reconnect delays: `initial`, doubled after every failed attempt, at most `max`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Backoff {
+    pub initial: Duration,
+    pub max: Duration,
+}
+
+impl Default for Backoff {
+    /// 100 ms doubling to 5 s: a restarted buffer server is back within a few seconds, and
+    /// a role waiting for one should notice it soon after.
+    fn default() -> Self {
+        Self {
+            initial: Duration::from_millis(100),
+            max: Duration::from_secs(5),
+        }
+    }
+}
+
+impl Backoff {
+    /// The delay after one that just failed.
+    pub fn next(&self, delay: Duration) -> Duration {
+        (delay * 2).min(self.max)
+    }
 }

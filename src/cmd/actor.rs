@@ -14,7 +14,6 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use headstart_actor::{ActorConfig, ActorError, Backoff, Role, SyncMode};
 use headstart_envs::EnvError;
-use headstart_envs::minigrid::SeedRange;
 use headstart_envs::procgen::ProcgenError;
 use serde_json::json;
 use tokio_util::sync::CancellationToken;
@@ -99,22 +98,6 @@ pub struct ActorArgs {
     pub token: Option<String>,
 }
 
-/// `A..B` -> seeds A to B-1.
-pub(crate) fn parse_levels(flag: &str, text: &str) -> anyhow::Result<SeedRange> {
-    let parsed = text
-        .split_once("..")
-        .and_then(|(a, b)| Some((a.trim().parse::<u64>().ok()?, b.trim().parse::<u64>().ok()?)));
-    let Some((start, end)) = parsed else {
-        return Err(bad_input(format!("{flag} {text:?}: expected A..B")));
-    };
-    if end <= start {
-        return Err(bad_input(format!(
-            "{flag} {text:?}: B must be greater than A"
-        )));
-    }
-    SeedRange::new(start, end - start).map_err(|e| bad_input(format!("{flag}: {e}")))
-}
-
 fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
     let mut config = ActorConfig::rollout(
         &args.server,
@@ -126,7 +109,7 @@ fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
     config.first_slot = args.first_slot;
     config.token = args.token.clone();
     config.shm = args.shm.clone();
-    config.train_levels = parse_levels("--train-levels", &args.train_levels)?;
+    config.train_levels = super::parse_levels("--train-levels", &args.train_levels)?;
     config.rng = args
         .rng
         .parse()
@@ -148,15 +131,15 @@ fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
     };
     config.heartbeat_interval = Duration::from_millis(args.heartbeat_ms.max(1));
     config.backoff = Backoff {
-        initial: Duration::from_millis(100),
         max: Duration::from_millis(args.max_backoff_ms.max(100)),
+        ..Backoff::default()
     };
     config.role = if args.evaluator {
         let Some(levels) = &args.test_levels else {
             return Err(bad_input("--evaluator needs --test-levels A..B"));
         };
         Role::Evaluator {
-            test_levels: parse_levels("--test-levels", levels)?,
+            test_levels: super::parse_levels("--test-levels", levels)?,
             episodes_per_slot: args.eval_episodes,
             max_evaluations: args.max_evaluations,
         }
@@ -203,7 +186,7 @@ fn print(value: &serde_json::Value) {
 
 async fn serve(config: ActorConfig) -> anyhow::Result<()> {
     let shutdown = CancellationToken::new();
-    tokio::spawn(cancel_on_signal(shutdown.clone()));
+    tokio::spawn(super::cancel_on_signal(shutdown.clone()));
     let first_slot = config.first_slot().map_err(classify)?;
     print(&json!({
         "event": "started",
@@ -223,20 +206,4 @@ async fn serve(config: ActorConfig) -> anyhow::Result<()> {
     let report = report.map_err(classify)?;
     print(&json!({"event": "stopped", "report": report}));
     Ok(())
-}
-
-pub(super) async fn cancel_on_signal(shutdown: CancellationToken) {
-    let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-        Ok(term) => term,
-        Err(error) => {
-            tracing::error!(%error, "cannot install the SIGTERM handler");
-            return;
-        }
-    };
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        _ = term.recv() => {}
-        _ = shutdown.cancelled() => {}
-    }
-    shutdown.cancel();
 }

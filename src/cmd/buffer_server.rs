@@ -94,19 +94,8 @@ async fn serve(
         })
     );
     std::io::stdout().flush()?;
-    tokio::spawn(cancel_on_signal(shutdown));
+    tokio::spawn(super::cancel_on_signal(shutdown));
     server::serve(ready, listener).await?;
     println!("{}", json!({"event": "stopped"}));
     Ok(())
-}
-
-async fn cancel_on_signal(shutdown: CancellationToken) {
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .expect("installing the SIGTERM handler");
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        _ = term.recv() => {}
-        _ = shutdown.cancelled() => {}
-    }
-    shutdown.cancel();
 }

@@ -19,6 +19,7 @@ use anyhow::Context;
 use clap::Args;
 use headstart_buffer_server::demos::dataset::dataset_metadata;
 use headstart_envs::minigrid::Task;
+use headstart_learner::service::{Collected, Collection, HookError, HookFuture, UpdateRow};
 use headstart_proto::client::Client;
 use headstart_proto::dataset::{DatasetSource, DatasetWriter, EpisodeRef};
 use headstart_proto::v1::ExportDemosRequest;
@@ -198,9 +199,9 @@ impl Collector {
     pub async fn export_due(
         &mut self,
         client: &mut Client,
-        row: &Value,
-    ) -> anyhow::Result<Vec<Value>> {
-        let due = self.due(row["return_mean100"].as_f64()).to_vec();
+        row: &UpdateRow,
+    ) -> anyhow::Result<Vec<Collected>> {
+        let due = self.due(row.return_mean100).to_vec();
         if due.is_empty() {
             return Ok(Vec::new());
         }
@@ -222,28 +223,43 @@ impl Collector {
         for threshold in due {
             let mut provenance = self.provenance.clone();
             provenance["threshold"] = threshold.value.into();
-            for key in ["update", "frames", "return_mean100", "episodes_total"] {
-                provenance[key] = row[key].clone();
-            }
+            provenance["update"] = row.update.into();
+            provenance["frames"] = row.frames.into();
+            provenance["return_mean100"] = row.return_mean100.into();
+            provenance["episodes_total"] = row.episodes_total.into();
             let exported: usize = episodes.iter().map(|e| e.actions.len()).sum();
-            let table_rows = row["demos_rows"].as_u64().unwrap_or(exported as u64);
+            let table_rows = row.demos_rows;
             provenance["table_rows"] = table_rows.into();
             provenance["partial_rows_left_out"] = table_rows.saturating_sub(exported as u64).into();
             let written = write_dataset(&threshold.file, &episodes, &provenance)?;
             self.next += 1;
-            events.push(json!({
-                "event": "collected",
-                "threshold": threshold.value,
-                "file": threshold.file.display().to_string(),
-                "episodes": written.num_episodes,
-                "rows": written.num_steps,
-                "update": row["update"],
-                "frames": row["frames"],
-                "return_mean100": row["return_mean100"],
-                "remaining": self.remaining(),
-            }));
+            events.push(Collected {
+                threshold: threshold.value,
+                file: threshold.file.display().to_string(),
+                episodes: written.num_episodes,
+                rows: written.num_steps,
+                update: row.update,
+                frames: row.frames,
+                return_mean100: row.return_mean100,
+                remaining: self.remaining(),
+            });
         }
         Ok(events)
+    }
+}
+
+/// The learner service's side of a collection.
+impl Collection for Collector {
+    fn resumed(&mut self, metrics: &Path) -> Result<(), HookError> {
+        Ok(self.skip_reached(metrics)?)
+    }
+
+    fn after_update<'a>(
+        &'a mut self,
+        client: &'a mut Client,
+        row: &'a UpdateRow,
+    ) -> HookFuture<'a, Vec<Collected>> {
+        Box::pin(async move { Ok(self.export_due(client, row).await?) })
     }
 }
 

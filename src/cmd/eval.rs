@@ -30,8 +30,9 @@ use headstart_actor::{
 use headstart_envs::minigrid::{ActionOrder, RngKind, SeedRange, Task};
 use headstart_envs::procgen::{DistributionMode, Game};
 use headstart_learner::Learner;
+use headstart_learner::service::{HookFuture, PretrainEvaluator};
 use headstart_policy::{ModelSpec, Network};
-use serde_json::{Value, json};
+use serde_json::{Map, Value, json};
 
 use super::bad_input;
 use crate::config::RunConfig;
@@ -232,7 +233,7 @@ impl Report {
 
 /// Parses `A..B` into seeds A to B-1 (bad input naming `flag` unless A < B).
 fn parse_range(flag: &str, text: &str) -> anyhow::Result<SeedRange> {
-    super::actor::parse_levels(flag, text)
+    super::parse_levels(flag, text)
 }
 
 /// The BC-only evaluation at the end of pre-training: the pre-trained policy on `episodes`
@@ -312,6 +313,28 @@ impl PretrainEval {
             row[format!("{prefix}_levels")] = json!([range.start, range.end()]);
         }
         Ok(row)
+    }
+}
+
+/// The learner service's BC-only evaluation: the policy is built here, the episodes are
+/// played on a blocking thread.
+impl PretrainEvaluator for PretrainEval {
+    fn evaluate<'a>(
+        &'a self,
+        learner: &'a Learner,
+        version: u64,
+        pretrain_steps: usize,
+    ) -> HookFuture<'a, Map<String, Value>> {
+        Box::pin(async move {
+            let policy = learner_policy(learner, version)?;
+            let eval = self.clone();
+            let row =
+                tokio::task::spawn_blocking(move || eval.row(&policy, pretrain_steps)).await??;
+            match row {
+                Value::Object(row) => Ok(row),
+                other => Err(format!("the pretrain_eval row is not an object: {other}").into()),
+            }
+        })
     }
 }
 

@@ -1,4 +1,8 @@
-//! One module per subcommand.
+//! One module per subcommand, and what several of them share (bad input, level ranges,
+//! signals).
+
+use headstart_envs::minigrid::SeedRange;
+use tokio_util::sync::CancellationToken;
 
 pub mod actor;
 pub mod bench;
@@ -16,7 +20,6 @@ pub mod env_bench;
 pub mod env_procgen;
 pub mod eval;
 pub mod learner;
-pub mod learner_batch;
 pub mod plot;
 pub mod status;
 pub mod train;
@@ -32,6 +35,41 @@ pub struct BadInput(pub String);
 /// Shorthand for an `anyhow::Error` that exits with code 2.
 pub fn bad_input(message: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(BadInput(message.into()))
+}
+
+/// `A..B` (half-open, like the paper's seed range 0..10000): seeds A to B-1; bad input
+/// naming `flag` unless A < B. Every subcommand's level flags parse here.
+pub fn parse_levels(flag: &str, text: &str) -> anyhow::Result<SeedRange> {
+    let bad = || {
+        bad_input(format!(
+            "{flag} {text:?}: expected a seed range A..B with A < B (e.g. 0..10000)"
+        ))
+    };
+    let (start, end) = text.split_once("..").ok_or_else(bad)?;
+    let start: u64 = start.trim().parse().map_err(|_| bad())?;
+    let end: u64 = end.trim().parse().map_err(|_| bad())?;
+    if end <= start {
+        return Err(bad());
+    }
+    SeedRange::new(start, end - start).map_err(|e| bad_input(format!("{flag}: {e}")))
+}
+
+/// Cancels `shutdown` on SIGINT or SIGTERM. The roles' crates take a token, not signals:
+/// what a signal means is the process's to decide, here, once for every role.
+pub async fn cancel_on_signal(shutdown: CancellationToken) {
+    let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+        Ok(term) => term,
+        Err(error) => {
+            tracing::error!(%error, "cannot install the SIGTERM handler");
+            return;
+        }
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+        _ = shutdown.cancelled() => {}
+    }
+    shutdown.cancel();
 }
 
 /// Gives candle's CPU thread pool one thread unless the user set `RAYON_NUM_THREADS`. For

@@ -82,7 +82,7 @@ pub fn collect(args: CollectArgs) -> anyhow::Result<()> {
     let made: Vec<&str> = outcome
         .collected
         .iter()
-        .filter_map(|e| e["file"].as_str())
+        .map(|collected| collected.file.as_str())
         .collect();
     let missing: Vec<String> = thresholds
         .iter()
@@ -166,7 +166,15 @@ impl Service<'_> {
             "time_to_target_s": outcome.time_to_target_s,
         });
         if !collect.is_empty() {
-            summary["collected"] = outcome.collected.clone().into();
+            summary["collected"] = outcome
+                .collected
+                .iter()
+                .map(|c| {
+                    json!(headstart_learner::service::LearnerEvent::Collected(
+                        c.clone()
+                    ))
+                })
+                .collect();
         }
         std::fs::write(run_dir.join("summary.json"), format!("{summary}\n"))?;
         supervise::print(&summary);

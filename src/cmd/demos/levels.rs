@@ -20,20 +20,10 @@ pub fn parse_action_order(text: &str) -> anyhow::Result<ActionOrder> {
         .map_err(|e| bad_input(format!("--action-order: {e}")))
 }
 
-/// `A..B` (half-open, like the paper's seed range 0..10000).
+/// `--levels A..B` (half-open, like the paper's seed range 0..10000).
 pub fn parse_levels(text: &str) -> anyhow::Result<Range<u64>> {
-    let bad = || {
-        bad_input(format!(
-            "--levels: {text:?} is not a seed range A..B with A < B (e.g. 0..10000)"
-        ))
-    };
-    let (start, end) = text.split_once("..").ok_or_else(bad)?;
-    let start: u64 = start.trim().parse().map_err(|_| bad())?;
-    let end: u64 = end.trim().parse().map_err(|_| bad())?;
-    if start >= end {
-        return Err(bad());
-    }
-    Ok(start..end)
+    let levels = crate::cmd::parse_levels("--levels", text)?;
+    Ok(levels.start..levels.end())
 }
 
 /// The env settings a dataset was recorded with, for replaying it. Anything this build

@@ -15,6 +15,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use headstart_learner::service::{Collected, LearnerEvent, UpdateRow};
 use serde_json::{Value, json};
 use tokio_util::sync::CancellationToken;
 
@@ -64,7 +65,7 @@ pub struct Outcome {
     /// (frames, test_return) per update with an evaluation.
     pub test_curve: Vec<(f64, f64)>,
     /// `headstart collect`: the learner's `collected` events, in order.
-    pub collected: Vec<Value>,
+    pub collected: Vec<Collected>,
 }
 
 pub fn print(value: &Value) {
@@ -75,7 +76,7 @@ pub fn print(value: &Value) {
 
 pub async fn run(launch: Launch) -> anyhow::Result<Outcome> {
     let shutdown = CancellationToken::new();
-    tokio::spawn(crate::cmd::actor::cancel_on_signal(shutdown.clone()));
+    tokio::spawn(crate::cmd::cancel_on_signal(shutdown.clone()));
     let mut children = Children::new(launch.exe.clone(), launch.run_dir.join("logs"))?;
     let mut outcome = Outcome::default();
     let result = drive(&launch, &mut children, &shutdown, &mut outcome).await;
@@ -316,64 +317,13 @@ async fn drive(
         };
         match event {
             Event::Line(Role::Learner, line) => {
-                let Ok(Value::Object(mut row)) = serde_json::from_str::<Value>(&line) else {
+                // Anything but an event line (none is expected) is not the supervisor's.
+                let Ok(event) = serde_json::from_str::<LearnerEvent>(&line) else {
                     continue;
                 };
-                match row.get("event").and_then(Value::as_str) {
-                    Some("pretrained") => eprintln!(
-                        "[train] pre-trained {} BC steps, loss {:.4} ({:.0} s)",
-                        row["steps"],
-                        row["bc_loss"].as_f64().unwrap_or(f64::NAN),
-                        started.elapsed().as_secs_f64()
-                    ),
-                    // The BC-only numbers (the learner wrote the row to metrics.jsonl).
-                    Some("pretrain_eval") => {
-                        let test =
-                            match row.get("pretrain_eval_test_return").and_then(Value::as_f64) {
-                                Some(ret) => format!(", test levels {ret:.3}"),
-                                None => String::new(),
-                            };
-                        eprintln!(
-                            "[train] BC only: return {:.3} on training levels{test} ({} episodes each)",
-                            row["pretrain_eval_return"].as_f64().unwrap_or(f64::NAN),
-                            row["pretrain_eval_episodes"],
-                        );
-                        print(&Value::Object(row));
-                    }
-                    Some("update") => {
-                        row.remove("event");
-                        let wall_s = started.elapsed().as_secs_f64();
-                        if let Some(reason) =
-                            record(outcome, &Value::Object(row), wall_s, launch.targets)
-                        {
-                            outcome.reason = reason;
-                            return Ok(());
-                        }
-                    }
-                    Some("collected") => {
-                        eprintln!(
-                            "[collect] return_mean100 {} > {} at update {} ({} frames): {} ({} episodes, {} rows)",
-                            row["return_mean100"],
-                            row["threshold"],
-                            row["update"],
-                            row["frames"],
-                            row["file"].as_str().unwrap_or_default(),
-                            row["episodes"],
-                            row["rows"]
-                        );
-                        let last = row["remaining"].as_u64() == Some(0);
-                        print(&Value::Object(row.clone()));
-                        outcome.collected.push(Value::Object(row));
-                        if last {
-                            outcome.reason = "collected";
-                            return Ok(());
-                        }
-                    }
-                    Some("resumed" | "republished") => {
-                        row.insert("role".into(), "learner".into());
-                        print(&Value::Object(row));
-                    }
-                    _ => {}
+                if let Some(reason) = learner_event(launch, outcome, started, event) {
+                    outcome.reason = reason;
+                    return Ok(());
                 }
             }
             Event::Line(Role::Evaluator, line) => {
@@ -445,23 +395,86 @@ async fn drive(
     }
 }
 
+/// Reports one event of the learner; why the run is over, if it is.
+fn learner_event(
+    launch: &Launch,
+    outcome: &mut Outcome,
+    started: Instant,
+    event: LearnerEvent,
+) -> Option<&'static str> {
+    match event {
+        LearnerEvent::Pretrained { steps, bc_loss } => eprintln!(
+            "[train] pre-trained {steps} BC steps, loss {bc_loss:.4} ({:.0} s)",
+            started.elapsed().as_secs_f64()
+        ),
+        // The BC-only numbers (the learner wrote the row to metrics.jsonl).
+        LearnerEvent::PretrainEval(ref row) => {
+            let test = match row.get("pretrain_eval_test_return").and_then(Value::as_f64) {
+                Some(ret) => format!(", test levels {ret:.3}"),
+                None => String::new(),
+            };
+            eprintln!(
+                "[train] BC only: return {:.3} on training levels{test} ({} episodes each)",
+                row.get("pretrain_eval_return")
+                    .and_then(Value::as_f64)
+                    .unwrap_or(f64::NAN),
+                row.get("pretrain_eval_episodes").unwrap_or(&Value::Null),
+            );
+            print(&json!(event));
+        }
+        LearnerEvent::Update(row) => {
+            let wall_s = started.elapsed().as_secs_f64();
+            return record(outcome, &row, wall_s, launch.targets);
+        }
+        LearnerEvent::Collected(ref collected) => {
+            eprintln!(
+                "[collect] return_mean100 {} > {} at update {} ({} frames): {} ({} episodes, {} rows)",
+                json!(collected.return_mean100),
+                json!(collected.threshold),
+                collected.update,
+                collected.frames,
+                collected.file,
+                collected.episodes,
+                collected.rows
+            );
+            let last = collected.remaining == 0;
+            print(&json!(event));
+            if let LearnerEvent::Collected(collected) = event {
+                outcome.collected.push(collected);
+            }
+            if last {
+                return Some("collected");
+            }
+        }
+        LearnerEvent::Resumed { .. } | LearnerEvent::Republished { .. } => {
+            let mut line = json!(event);
+            line["role"] = "learner".into();
+            print(&line);
+        }
+        LearnerEvent::Connected { .. }
+        | LearnerEvent::Published { .. }
+        | LearnerEvent::Stopped { .. } => {}
+    }
+    None
+}
+
 /// Updates the outcome, prints the row and a progress line; the target met, if one is.
 /// `return_mean100` is null until 100 training episodes have finished, so a partial window
 /// (the short, lucky episodes) never stops a run.
 fn record(
     outcome: &mut Outcome,
-    row: &Value,
+    row: &UpdateRow,
     wall_s: f64,
     targets: Targets,
 ) -> Option<&'static str> {
-    let frames = row["frames"].as_u64().unwrap_or(0);
-    let ret = row["return_mean100"].as_f64();
-    let test = row["test_return"].as_f64();
-    outcome.updates = row["update"].as_u64().unwrap_or(outcome.updates);
+    let frames = row.frames;
+    let ret = row.return_mean100;
+    let test = row.test_return;
+    outcome.updates = row.update;
     outcome.frames = frames;
     outcome.return_mean100 = ret;
-    outcome.episodes_in_window = row["episodes_in_window"].as_u64().unwrap_or(0);
-    outcome.episodes_total = row["episodes_total"].as_u64().unwrap_or(0);
+    outcome.episodes_in_window = row.episodes_in_window;
+    outcome.episodes_total = row.episodes_total;
     outcome.test_return = test;
     if let Some(ret) = ret {
         outcome.curve.push((frames as f64, ret));
@@ -478,8 +491,8 @@ fn record(
     eprintln!(
         "[train] update {} | frames {frames} | return_mean100 {window}{test_text} | actors {} | demos {} rows | {:.0} fps | {wall_s:.0} s",
         outcome.updates,
-        row["actors_alive"],
-        row["demos_rows"],
+        row.actors_alive,
+        row.demos_rows,
         frames as f64 / wall_s.max(1e-9),
     );
     let reached = if matches!((targets.train_return, ret), (Some(t), Some(r)) if r >= t) {

@@ -1,12 +1,9 @@
-//! Glue between the buffer server's messages and the learner crate: a `RolloutBatch` (chunks
-//! ordered by (actor, slot)) as one learner `Rollout`, and BC batches fetched from the
-//! server's demos table handed to the learner as a `DemoSource`.
+//! A `RolloutBatch` of the buffer server (chunks ordered by (actor, slot)) as one learner
+//! [`Rollout`].
 
-use std::collections::VecDeque;
-
-use headstart_learner::{DemoBatch, DemoSource, LearnerError, Rollout};
 use headstart_proto::v1::RolloutBatch;
-use rand_pcg::Pcg64;
+
+use crate::{LearnerError, Rollout};
 
 /// Stacks the chunks env-wise: every chunk must have the same `num_steps`; env `e` of the
 /// rollout is the chunks' env slots in batch order.
@@ -70,46 +67,13 @@ pub fn rollout_from_batch(batch: &RolloutBatch, obs_len: usize) -> Result<Rollou
     Ok(r)
 }
 
-/// BC batches fetched ahead from the server, handed out in order.
-pub struct Prefetched {
-    obs_len: usize,
-    batches: VecDeque<DemoBatch>,
-}
-
-impl Prefetched {
-    pub fn new(obs_len: usize, batches: Vec<DemoBatch>) -> Self {
-        Self {
-            obs_len,
-            batches: batches.into(),
-        }
-    }
-}
-
-impl DemoSource for Prefetched {
-    fn num_rows(&self) -> usize {
-        self.batches.front().map_or(0, |b| b.actions.len())
-    }
-
-    fn obs_len(&self) -> usize {
-        self.obs_len
-    }
-
-    /// The next fetched batch (the server drew it with a seed from the learner's run seed,
-    /// so `rng` is not needed here).
-    fn sample(&mut self, batch_size: usize, _rng: &mut Pcg64) -> Result<DemoBatch, LearnerError> {
-        let batch = self
-            .batches
-            .pop_front()
-            .ok_or_else(|| LearnerError::Demos("no fetched BC batch left".into()))?;
-        if batch.actions.len() != batch_size || batch.obs.len() != batch_size * self.obs_len {
-            return Err(LearnerError::Demos(format!(
-                "fetched batch of {} rows ({} obs bytes), expected {batch_size}",
-                batch.actions.len(),
-                batch.obs.len()
-            )));
-        }
-        Ok(batch)
-    }
+/// Env steps in the batch (all envs of all chunks).
+pub fn rollout_steps(batch: &RolloutBatch) -> u64 {
+    batch
+        .chunks
+        .iter()
+        .map(|c| u64::from(c.num_steps) * c.env_slots.len() as u64)
+        .sum()
 }
 
 #[cfg(test)]

@@ -1,0 +1,100 @@
+//! The version protocol: which version this learner process serves, and publishing again
+//! when the server lost it.
+//!
+//! A resumed learner's weights, and weights published again after a lost server, go out as
+//! a new version above any the actors saw, so none waits for a version that never comes
+//! (in sync mode an actor only collects on a version newer than its last rollout's, whose
+//! chunks the restarted server, or a learner that died holding them, has lost).
+
+use std::time::Instant;
+
+use headstart_proto::v1::StatsReply;
+
+use super::checkpoints::Checkpoints;
+use super::error::ServiceError;
+use super::events::LearnerEvent;
+use super::link::Link;
+use super::publish::publish;
+use super::{Events, emit};
+use crate::Learner;
+
+/// The first version of this process: above the checkpoint's and above whatever the server
+/// serves.
+pub fn first_version(resumed: Option<u64>, stats: &StatsReply) -> u64 {
+    let after_checkpoint = resumed.map_or(0, |v| v + 1);
+    if stats.weights_served {
+        after_checkpoint.max(stats.weights_version + 1)
+    } else {
+        after_checkpoint
+    }
+}
+
+/// Progress that lives beside the learner: the version it serves and the training time.
+pub struct Run {
+    pub version: u64,
+    pub wall_before: f64,
+    pub started: Instant,
+    pub checkpoints: Option<Checkpoints>,
+}
+
+impl Run {
+    pub fn wall_s(&self) -> f64 {
+        self.wall_before + self.started.elapsed().as_secs_f64()
+    }
+
+    /// The checkpoint after an update (fsynced when due).
+    pub fn checkpoint(&self, learner: &Learner) -> Result<(), ServiceError> {
+        self.save(learner, false)
+    }
+
+    /// The checkpoint a stop leaves behind, on disk.
+    pub fn final_checkpoint(&self, learner: &Learner) -> Result<(), ServiceError> {
+        self.save(learner, true)
+    }
+
+    fn save(&self, learner: &Learner, fsync: bool) -> Result<(), ServiceError> {
+        match &self.checkpoints {
+            Some(c) => c.save(learner, self.version, self.wall_s(), fsync),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Before waiting for rollouts of `run.version`: if the server does not serve it (it
+/// restarted, or a publish was lost with it), checkpoint and publish the weights again as a
+/// new version. None on shutdown.
+pub async fn ensure_served(
+    link: &mut Link,
+    learner: &Learner,
+    run: &mut Run,
+    events: &Events,
+) -> Result<Option<()>, ServiceError> {
+    loop {
+        let Some(stats) = link.stats().await? else {
+            return Ok(None);
+        };
+        if stats.weights_served && stats.weights_version == run.version {
+            return Ok(Some(()));
+        }
+        let lost = run.version;
+        run.version = first_version(Some(run.version), &stats);
+        tracing::warn!(
+            lost,
+            served = stats.weights_served.then_some(stats.weights_version),
+            version = run.version,
+            "the server does not serve this learner's version; publishing it again"
+        );
+        run.checkpoint(learner)?;
+        let Some((version, weights_sha256)) = publish(link, learner, run.version).await? else {
+            return Ok(None);
+        };
+        emit(
+            events,
+            LearnerEvent::Republished {
+                version,
+                lost,
+                weights_sha256,
+            },
+        );
+    }
+}
