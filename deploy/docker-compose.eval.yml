@@ -17,6 +17,7 @@ services:
       HEADSTART_ENVS: ${HEADSTART_ENVS:-}
       HEADSTART_SEED: ${HEADSTART_SEED:-}
       HEADSTART_TEST_LEVELS: ${HEADSTART_TEST_LEVELS:-}
+      HEADSTART_OVERRIDES: ${HEADSTART_OVERRIDES:-}
     volumes:
       - ${HEADSTART_CONFIG_FILE:-./headstart.toml}:/etc/headstart/headstart.toml:ro
       - evaluator-ids:/run/headstart/ids

@@ -2,77 +2,67 @@
 # Entrypoint of the headstart image: `headstart-entrypoint ROLE [extra headstart args]`.
 # ROLE: buffer-server | learner | actor | evaluator | probe | any other headstart subcommand.
 #
-# Settings come from one TOML (a run config in the format of configs/*.toml, mounted at
-# $HEADSTART_CONFIG, default /etc/headstart/headstart.toml); an environment variable
-# HEADSTART_<NAME> overrides the key it names (table below).
+# Settings come from one run config (the format of configs/*.toml, mounted at
+# $HEADSTART_CONFIG, default /etc/headstart/headstart.toml) plus overrides from the
+# environment (HEADSTART_<NAME>, table below, and any `section.key=value` items in
+# HEADSTART_OVERRIDES). Each role's config file or command line is planned from them by
+# `headstart plan`, the same planner `headstart train` starts its roles with, so every key
+# reaches its role here as it does there, and a key no role can take is refused.
 set -euo pipefail
 
 CONFIG=${HEADSTART_CONFIG:-/etc/headstart/headstart.toml}
 BIN=${HEADSTART_REAL_BIN:-/usr/local/lib/headstart/headstart}
+SERVER=${HEADSTART_SERVER:-grpc://buffer-server:50051}
 
-# toml SECTION KEY: the scalar `KEY = value` of `[SECTION]` (quotes and comments stripped);
-# an inline table `{ start = A, count = N }` prints "A..A+N".
-toml() {
-    [[ -f $CONFIG ]] || return 0
-    awk -v sec="$1" -v key="$2" '
-        /^[ \t]*\[/ { gsub(/[][ \t]/, ""); cur=$0; next }
-        cur == sec {
-            line=$0; sub(/^[ \t]+/, "", line)
-            if (index(line, key) != 1) next
-            rest=substr(line, length(key) + 1)
-            if (rest !~ /^[ \t]*=/) next
-            sub(/^[ \t]*=[ \t]*/, "", rest)
-            if (rest ~ /^\{/) {
-                s=rest; c=rest
-                sub(/.*start[ \t]*=[ \t]*/, "", s); sub(/[^0-9_].*/, "", s); gsub(/_/, "", s)
-                sub(/.*count[ \t]*=[ \t]*/, "", c); sub(/[^0-9_].*/, "", c); gsub(/_/, "", c)
-                print s ".." s + c; exit
-            }
-            if (rest ~ /^"/) { sub(/^"/, "", rest); sub(/".*/, "", rest) }
-            else { sub(/[ \t]*#.*/, "", rest); gsub(/_/, "", rest); sub(/[ \t]+$/, "", rest) }
-            print rest; exit
-        }' "$CONFIG"
-}
-
-# setting NAME SECTION KEY DEFAULT: $HEADSTART_NAME, else the TOML key, else DEFAULT.
-setting() {
+# The overrides, as `headstart train` takes them; a range `A..B` becomes a level table.
+overrides=()
+override() { # override NAME KEY: HEADSTART_NAME, when set, overrides KEY
     local var="HEADSTART_$1" value
     value=${!var:-}
-    [[ -n $value ]] || value=$(toml "$2" "$3")
-    echo "${value:-$4}"
+    [[ -n $value ]] || return 0
+    if [[ $value =~ ^([0-9]+)\.\.([0-9]+)$ ]]; then
+        value="{ start = ${BASH_REMATCH[1]}, count = $((BASH_REMATCH[2] - BASH_REMATCH[1])) }"
+    fi
+    overrides+=("$2=$value")
 }
+override TASK env.task
+override RNG env.rng
+override ACTION_ORDER env.action_order
+override TRAIN_LEVELS env.train_levels
+override TEST_LEVELS env.test_levels
+override SEED actors.seed
+override SEED learner.seed
+override ENVS actors.envs
+override MODE actors.mode
+override ACTORS actors.count
+override STEPS_PER_UPDATE learner.steps_per_update
+override MAX_FRAMES learner.total_frames
+override PRETRAIN_STEPS learner.pretrain_steps
+override BC_BATCHES learner.bc_batches
+override BC_BATCH_SIZE learner.bc_batch_size
+read -r -a more <<<"${HEADSTART_OVERRIDES:-}"
+overrides+=("${more[@]}")
+inputs=()
+[[ -f $CONFIG ]] && inputs+=("$CONFIG")
+inputs+=("${overrides[@]}")
 
-SERVER=${HEADSTART_SERVER:-grpc://buffer-server:50051}
-TASK=$(setting TASK env task O1Dlhb)
-RNG=$(setting RNG env rng numpy)
-ACTION_ORDER=$(setting ACTION_ORDER env action_order upstream)
-TRAIN_LEVELS=$(setting TRAIN_LEVELS env train_levels 0..10000)
-TEST_LEVELS=$(setting TEST_LEVELS env test_levels 1000000..1000100)
-SEED=$(setting SEED actors seed 0)
-ENVS=$(setting ENVS actors envs 1)
-MODE=$(setting MODE actors mode sync)
-ACTORS=$(setting ACTORS actors count 1)
-STEPS_PER_UPDATE=$(setting STEPS_PER_UPDATE learner steps_per_update 2048)
-MAX_FRAMES=$(setting MAX_FRAMES learner total_frames 10000000)
-PRETRAIN_STEPS=$(setting PRETRAIN_STEPS learner pretrain_steps 0)
-BC_BATCHES=$(setting BC_BATCHES learner bc_batches 5)
-BC_BATCH_SIZE=$(setting BC_BATCH_SIZE learner bc_batch_size 256)
-ROLLOUT_TIMEOUT_MS=${HEADSTART_ROLLOUT_TIMEOUT_MS:-30000}
-# Steps per env in one rollout chunk: the learner's frames per update shared by the
-# expected actors (HEADSTART_ACTORS = the --scale count) and their envs.
-STEPS=${HEADSTART_STEPS:-$((STEPS_PER_UPDATE / (ACTORS * ENVS)))}
-(( STEPS > 0 )) || STEPS=1
+# plan ROLE [FLAGS]: sets `planned` to what `headstart plan` plans for ROLE (one line each).
+plan() {
+    local role=$1 out
+    shift
+    out=$("$BIN" plan "${inputs[@]}" --role "$role" --server "$SERVER" "$@") || {
+        echo "headstart-entrypoint: cannot plan the $role from $CONFIG ${overrides[*]}" >&2
+        exit 2
+    }
+    mapfile -t planned <<<"$out"
+}
 
 # Claim the lowest free actor id: an exclusive flock on $IDS/<id>.lock, held by the actor
 # process itself (fd 9 survives `exec`), so it is released when the actor dies, whether it
 # exits, crashes or its container is killed. Containers of one host share $IDS (a volume).
 # HEADSTART_ACTOR_ID, when numeric (e.g. Swarm's {{.Task.Slot}}), wins.
 claim_actor_id() {
-    local want=${HEADSTART_ACTOR_ID:-} ids=${HEADSTART_ID_DIR:-/run/headstart/ids} id
-    if [[ $want =~ ^[0-9]+$ ]]; then
-        echo "$want"
-        return
-    fi
+    local ids=${HEADSTART_ID_DIR:-/run/headstart/ids} id
     mkdir -p "$ids"
     for ((id = 0; id < ${HEADSTART_MAX_ACTORS:-4096}; id++)); do
         exec 9>"$ids/$id.lock"
@@ -93,46 +83,50 @@ shift || true
 echo $$ > "/run/headstart/$role.pid" 2>/dev/null || true
 case $role in
 buffer-server)
-    args=(--listen "${HEADSTART_LISTEN:-0.0.0.0:50051}" --data-dir "${HEADSTART_DATA_DIR:-/data}")
+    server_config=${HEADSTART_SERVER_CONFIG:-}
+    if [[ -z $server_config ]]; then
+        # The run config's [demos] table and rollout mode, as the server's config file.
+        server_config=/run/headstart/buffer-server.toml
+        plan server-config
+        printf '%s\n' "${planned[@]}" > "$server_config"
+    fi
+    args=(--listen "${HEADSTART_LISTEN:-0.0.0.0:50051}" --data-dir "${HEADSTART_DATA_DIR:-/data}"
+        --config "$server_config")
     [[ -n ${HEADSTART_SHM:-} ]] && args+=(--shm "$HEADSTART_SHM")
-    [[ -n ${HEADSTART_SERVER_CONFIG:-} ]] && args+=(--config "$HEADSTART_SERVER_CONFIG")
     [[ -n ${HEADSTART_METRICS:-} ]] && args+=(--metrics "$HEADSTART_METRICS")
     exec "$BIN" buffer-server "${args[@]}" "$@"
     ;;
 learner)
-    exec "$BIN" learner --server "$SERVER" --task "$TASK" --steps-per-update "$STEPS_PER_UPDATE" \
-        --max-frames "$MAX_FRAMES" --seed "$SEED" --pretrain-steps "$PRETRAIN_STEPS" \
-        --bc-batches "$BC_BATCHES" --bc-batch-size "$BC_BATCH_SIZE" \
-        --rollout-timeout-ms "$ROLLOUT_TIMEOUT_MS" \
+    plan learner
+    exec "$BIN" "${planned[@]}" --rollout-timeout-ms "${HEADSTART_ROLLOUT_TIMEOUT_MS:-30000}" \
         --run-dir "${HEADSTART_RUN_DIR:-/runs/${HEADSTART_RUN_NAME:-compose}}" "$@"
     ;;
 actor | evaluator)
     CLAIMED=
     if [[ ${HEADSTART_ACTOR_ID:-} =~ ^[0-9]+$ ]]; then CLAIMED=$HEADSTART_ACTOR_ID; else claim_actor_id; fi
-    id=$CLAIMED
-    extra=()
     if [[ $role == evaluator ]]; then
         # Evaluators take ids (and so slots) after every actor's: the two never collide.
         id=$((${HEADSTART_MAX_ACTORS:-4096} + CLAIMED))
-        extra=(--evaluator --test-levels "$TEST_LEVELS")
+        plan evaluator --actor-id "$id"
+    else
+        # The shm overlay sets HEADSTART_SHM: rollout actors then send episodes and chunks
+        # over the buffer server's shared-memory uplink (heartbeats acknowledge them;
+        # weights and control stay on gRPC). An evaluator sends no bulk data.
+        id=$CLAIMED
+        shm=()
+        [[ -n ${HEADSTART_SHM:-} ]] && shm=(--shm "$HEADSTART_SHM")
+        plan actor --actor-id "$id" "${shm[@]}"
     fi
-    first_slot=$((id * ENVS))
-    # The shm overlay sets HEADSTART_SHM: rollout actors then send episodes and chunks over
-    # the buffer server's shared-memory uplink (heartbeats acknowledge them; weights and
-    # control stay on gRPC). An evaluator sends no bulk data.
-    [[ $role == actor && -n ${HEADSTART_SHM:-} ]] && extra+=(--shm "$HEADSTART_SHM")
+    first_slot=
+    for ((i = 0; i < ${#planned[@]}; i++)); do
+        [[ ${planned[i]} == --first-slot ]] && first_slot=${planned[i + 1]}
+    done
     echo "{\"event\":\"actor_id\",\"role\":\"$role\",\"actor_id\":$id,\"first_slot\":$first_slot,\"host\":\"$HOSTNAME\"}"
-    exec "$BIN" actor --server "$SERVER" --task "$TASK" --envs "$ENVS" --actor-id "$id" \
-        --first-slot "$first_slot" --seed "$SEED" --steps "$STEPS" --mode "$MODE" \
-        --train-levels "$TRAIN_LEVELS" --rng "$RNG" --action-order "$ACTION_ORDER" \
-        "${extra[@]}" "$@"
+    exec "$BIN" "${planned[@]}" "$@"
     ;;
 probe)
     # Healthcheck: exit 0 when the buffer server answers.
-    if "$BIN" status --help >/dev/null 2>&1; then
-        exec "$BIN" status --server "${HEADSTART_PROBE_SERVER:-grpc://127.0.0.1:50051}" --json "$@"
-    fi
-    exec "$BIN" demos stats --server "${HEADSTART_PROBE_SERVER:-grpc://127.0.0.1:50051}" --json "$@"
+    exec "$BIN" status --server "${HEADSTART_PROBE_SERVER:-grpc://127.0.0.1:50051}" --json "$@"
     ;;
 *)
     exec "$BIN" "$role" "$@"

@@ -21,9 +21,12 @@ deploy=$root/deploy
 TRANSPORT=${TRANSPORT:-grpc}
 TEST_LIMIT_S=${TEST_LIMIT_S:-420}
 export COMPOSE_PROJECT_NAME=${COMPOSE_PROJECT_NAME:-hstest$$}
-# The service's settings for this test: 3 actors of 1 env, 128 steps each per update.
+# The service's settings for this test: 3 actors of 1 env, 128 steps each per update, and a
+# demos table of 500 rows (a [demos] key that must reach the buffer server: the bot
+# dataset alone holds more).
 export HEADSTART_ACTORS=3 HEADSTART_ENVS=1 HEADSTART_STEPS_PER_UPDATE=384 \
     HEADSTART_ROLLOUT_TIMEOUT_MS=5000 HEADSTART_BC_BATCHES=1 \
+    HEADSTART_OVERRIDES="demos.capacity=500" \
     HEADSTART_GRPC_PUBLISH=127.0.0.1: HEADSTART_METRICS_PUBLISH=127.0.0.1:
 export COMPOSE_FILE=docker-compose.yml
 [[ $TRANSPORT == shm ]] && COMPOSE_FILE=docker-compose.yml:docker-compose.shm.yml
@@ -111,6 +114,10 @@ fi
 step "submit data/O1Dlhb_bot.safetensors"
 compose exec -T buffer-server headstart demos submit /work/data/O1Dlhb_bot.safetensors >/dev/null \
     || fail "demos submit"
+submitted=$(demo_stats) || fail "demos stats after the submit"
+rows=${submitted##*rows=}
+((rows > 0 && rows <= 500)) || fail "demos.capacity = 500 not honoured by the buffer server: $submitted"
+step "ok: the table holds $submitted (demos.capacity = 500 from the run config)"
 wait_for 240 "frames advance (first PPO update)" frames_above 0
 f0=$(frames)
 wait_for 120 "frames advance again (> $f0)" frames_above "$f0"

@@ -13,9 +13,10 @@
 
 use std::path::{Path, PathBuf};
 
-use headstart_buffer_server::config::TieBreak;
+use headstart_buffer_server::config::{Fill, Rank, TieBreak};
 use headstart_envs::minigrid::{ActionOrder, RngKind, SeedRange, Task};
 use headstart_envs::procgen::{DistributionMode, Game};
+use headstart_proto::SyncMode;
 use serde::{Deserialize, Serialize};
 
 /// A whole experiment.
@@ -73,28 +74,6 @@ pub struct EnvSection {
     pub test_levels: Option<Levels>,
 }
 
-/// The demos table's ranking (buffer-server `demos.mode`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Rank {
-    #[default]
-    Rapid,
-    Fifo,
-    /// Buffer_1ep: the best episode per level, no row cap.
-    OnePerLevel,
-}
-
-/// How a small demo set populates the table (paper, Appendix B).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Fill {
-    /// Only the demos; online episodes fill the rest.
-    #[default]
-    AlmostEmpty,
-    /// Demos replicated at random up to the capacity.
-    Replicate,
-}
-
 /// The demos table and what fills it. With a dataset its episodes are submitted before
 /// training; without one (the paper's RAPID, stage 1) only the agent's own ranked episodes
 /// fill the table.
@@ -110,8 +89,10 @@ pub struct DemosSection {
     /// Capacity in (s,a) rows.
     #[serde(default = "default_capacity")]
     pub capacity: usize,
+    /// The table's ranking (the buffer server's `demos.rank`).
     #[serde(default)]
     pub rank: Rank,
+    /// How a small demo set populates the table (paper, Appendix B).
     #[serde(default)]
     pub fill: Fill,
     /// RAPID weights of S_ext, S_local, S_global (paper MiniGrid 1, 0.1, 0.001; Procgen 1, 0, 0).
@@ -225,14 +206,6 @@ fn default_bc_batch_size() -> usize {
     256
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Mode {
-    #[default]
-    Sync,
-    Async,
-}
-
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ActorsSection {
@@ -243,7 +216,7 @@ pub struct ActorsSection {
     #[serde(default = "one")]
     pub envs: usize,
     #[serde(default)]
-    pub mode: Mode,
+    pub mode: SyncMode,
     /// Run seed of levels and action sampling.
     #[serde(default)]
     pub seed: u64,
@@ -261,7 +234,7 @@ impl Default for ActorsSection {
         Self {
             count: 1,
             envs: 1,
-            mode: Mode::Sync,
+            mode: SyncMode::Sync,
             seed: 0,
             eval_episodes: 0,
         }

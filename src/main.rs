@@ -48,6 +48,9 @@ enum Command {
     Eval(cmd::eval::EvalArgs),
     /// The learner role: NextRollout, PPO, BC from the demos table, publish v+1.
     Learner(cmd::learner::LearnerArgs),
+    /// What one role of a run takes (`--role`): the buffer server's config file or a
+    /// role's command line, as `train` plans it (the container entrypoint starts roles so).
+    Plan(cmd::plan::PlanArgs),
     /// Draw `curve.png` (return against frames) from run folders' metrics.jsonl.
     Plot(cmd::plot::PlotArgs),
     /// A live run at a glance from the buffer server's Stats (`--json`: one JSON line).
@@ -71,6 +74,7 @@ fn main() -> ExitCode {
         Command::Env(command) => cmd::env::run(command),
         Command::Collect(args) => cmd::collect::run(args),
         Command::Eval(args) => cmd::eval::run(args),
+        Command::Plan(args) => cmd::plan::run(args),
         Command::Plot(args) => cmd::plot::run(args),
         Command::Status(args) => cmd::status::run(args),
         Command::Sweep(args) => cmd::sweep::run(args),

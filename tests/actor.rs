@@ -475,7 +475,7 @@ fn learner_process_trains_on_two_actors_rollouts_and_the_demos_table() {
         assert_eq!(row["bc_steps"], 2 * update, "{row}");
         assert!(row["bc_loss"].as_f64().unwrap().is_finite(), "{row}");
         assert!(row["policy_loss"].as_f64().unwrap().is_finite(), "{row}");
-        assert!(row["demos_rows"].as_u64().unwrap() > 0, "{row}");
+        assert!(row["demo_rows"].as_u64().unwrap() > 0, "{row}");
     }
     let stopped = learner.event("stopped");
     assert_eq!(stopped["updates"], 3);

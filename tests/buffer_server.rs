@@ -382,7 +382,7 @@ fn shm_uplink_ingests_and_metrics_report_it() {
         .unwrap();
     let mut body = String::new();
     http.read_to_string(&mut body).unwrap();
-    assert!(body.contains("headstart_demos_rows 400"), "{body}");
+    assert!(body.contains("headstart_demo_rows 400"), "{body}");
     assert!(body.contains("headstart_shm_rejected_total 1"), "{body}");
 }
 

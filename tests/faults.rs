@@ -242,7 +242,7 @@ fn a_killed_buffer_server_restarts_with_its_demos_and_the_run_goes_on() {
     }
     let demos_before = status(&grpc);
     assert!(
-        demos_before["demos_rows"].as_u64().unwrap() > 0,
+        demos_before["demo_rows"].as_u64().unwrap() > 0,
         "{demos_before}"
     );
     let served_before_kill = row(&before)["published"].as_u64().unwrap();
@@ -278,7 +278,7 @@ fn a_killed_buffer_server_restarts_with_its_demos_and_the_run_goes_on() {
     // may have replaced episodes since `demos_before`, so the sizes need not match, but a
     // table rebuilt from nothing would hold a few online episodes at most.
     let demos_after = status(&grpc);
-    let rows = |s: &Value| s["demos_rows"].as_u64().unwrap();
+    let rows = |s: &Value| s["demo_rows"].as_u64().unwrap();
     assert!(
         rows(&demos_after) > 0 && rows(&demos_after) >= rows(&demos_before) / 2,
         "{demos_after} after {demos_before}"

@@ -70,7 +70,7 @@ fn a_run_to_total_frames_leaves_its_folder_and_no_process() {
         assert_eq!(row["frames"], 256 * (i as u64 + 1));
         assert_eq!(row["chunks"], 2, "{row}");
         assert!(row["actors_alive"].as_u64().unwrap() <= 2);
-        assert!(row["demos_rows"].is_u64());
+        assert!(row["demo_rows"].is_u64());
         // A mean only over a full window of 100 finished episodes.
         let in_window = row["episodes_in_window"].as_u64().unwrap();
         assert_eq!(row["return_mean100"].is_f64(), in_window == 100, "{row}");

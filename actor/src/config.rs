@@ -8,14 +8,7 @@ use headstart_envs::procgen::DistributionMode;
 
 use crate::error::ActorError;
 
-/// Sync (the paper): after a rollout of version v, wait for v+1. Async: act with whatever
-/// is newest, never wait (after the first weights).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum SyncMode {
-    #[default]
-    Sync,
-    Async,
-}
+pub use headstart_proto::SyncMode;
 
 /// What the actor produces.
 #[derive(Debug, Clone, PartialEq)]

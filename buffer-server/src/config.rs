@@ -3,12 +3,14 @@
 
 use std::path::Path;
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
+
+pub use headstart_proto::SyncMode;
 
 /// How the demos table decides which episodes to keep.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
 #[serde(rename_all = "kebab-case")]
-pub enum RankMode {
+pub enum Rank {
     /// Keep the highest RAPID scores; among equal scores the newer episode wins.
     #[default]
     Rapid,
@@ -20,7 +22,7 @@ pub enum RankMode {
 }
 
 /// What happens to offline demonstrations (SubmitDemos) in the table.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum OfflinePolicy {
     /// Ranked together with online episodes (the paper's concurrent IL).
@@ -31,9 +33,9 @@ pub enum OfflinePolicy {
 }
 
 /// How a small demo set populates the table (paper, Appendix B).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
 #[serde(rename_all = "kebab-case")]
-pub enum FillPolicy {
+pub enum Fill {
     /// "Almost empty": only the demos themselves; online episodes fill the rest.
     #[default]
     AlmostEmpty,
@@ -43,7 +45,7 @@ pub enum FillPolicy {
 }
 
 /// How the rapid ranking orders episodes of (nearly) equal score.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum TieBreak {
     /// Exactly equal scores: the newer episode wins; scores are otherwise untouched.
@@ -57,12 +59,12 @@ pub enum TieBreak {
 }
 
 /// The demos table.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DemosConfig {
     /// Capacity in (s,a) rows.
     pub capacity: usize,
-    pub mode: RankMode,
+    pub rank: Rank,
     /// Weight of S_ext (the undiscounted return).
     pub w0: f64,
     /// Weight of S_local (unique observations / length).
@@ -70,7 +72,7 @@ pub struct DemosConfig {
     /// Weight of S_global (mean of 1/sqrt(N(obs))).
     pub w2: f64,
     pub offline: OfflinePolicy,
-    pub fill: FillPolicy,
+    pub fill: Fill,
     /// The paper's row-level truncation: the episode at the cut-off may survive partially
     /// (its first steps are kept). Off: only whole episodes are kept.
     pub row_truncation: bool,
@@ -84,12 +86,12 @@ impl Default for DemosConfig {
     fn default() -> Self {
         Self {
             capacity: 10_000,
-            mode: RankMode::Rapid,
+            rank: Rank::Rapid,
             w0: 1.0,
             w1: 0.1,
             w2: 0.001,
             offline: OfflinePolicy::Ranked,
-            fill: FillPolicy::AlmostEmpty,
+            fill: Fill::AlmostEmpty,
             row_truncation: false,
             tie_break: TieBreak::Newer,
             seed: 0,
@@ -97,20 +99,11 @@ impl Default for DemosConfig {
     }
 }
 
-/// Sync (the paper) or async rollout hand-over.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum RolloutMode {
-    #[default]
-    Sync,
-    Async,
-}
-
 /// The rollouts table.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RolloutsConfig {
-    pub mode: RolloutMode,
+    pub mode: SyncMode,
     /// Async mode: chunks with `version < v - max_policy_lag` are dropped.
     pub max_policy_lag: u64,
     /// How long NextRollout waits for missing actors when the request says 0.
@@ -122,7 +115,7 @@ pub struct RolloutsConfig {
 impl Default for RolloutsConfig {
     fn default() -> Self {
         Self {
-            mode: RolloutMode::Sync,
+            mode: SyncMode::Sync,
             max_policy_lag: 1,
             timeout_ms: 30_000,
             max_queued_chunks: 4096,
@@ -131,7 +124,7 @@ impl Default for RolloutsConfig {
 }
 
 /// What a submission must look like. Unset fields are fixed by the first accepted data.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ValidationConfig {
     pub env_id: Option<String>,
@@ -160,7 +153,7 @@ impl Default for ValidationConfig {
 }
 
 /// The whole file.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ServerConfig {
     pub demos: DemosConfig,

@@ -15,6 +15,7 @@ pub mod auth;
 pub use headstart_proto::client;
 pub mod config;
 pub mod demos;
+pub mod error;
 pub mod persist;
 pub mod rollouts;
 pub mod roster;
@@ -24,3 +25,5 @@ pub mod shm;
 pub mod store;
 pub mod validate;
 pub mod weights;
+
+pub use error::Error;

@@ -16,7 +16,7 @@ use headstart_proto::v1::{RolloutBatch, RolloutChunk};
 use tokio::sync::Notify;
 use tokio_util::sync::CancellationToken;
 
-use crate::config::{RolloutMode, RolloutsConfig};
+use crate::config::{RolloutsConfig, SyncMode};
 
 #[derive(Debug, Default)]
 struct Inner {
@@ -81,8 +81,8 @@ impl RolloutQueue {
 
     fn is_stale(&self, chunk: &RolloutChunk, version: u64) -> bool {
         match self.config.mode {
-            RolloutMode::Sync => chunk.policy_version < version,
-            RolloutMode::Async => {
+            SyncMode::Sync => chunk.policy_version < version,
+            SyncMode::Async => {
                 chunk.policy_version < version.saturating_sub(self.config.max_policy_lag)
             }
         }
@@ -90,8 +90,8 @@ impl RolloutQueue {
 
     fn is_candidate(&self, chunk: &RolloutChunk, version: u64) -> bool {
         match self.config.mode {
-            RolloutMode::Sync => chunk.policy_version == version,
-            RolloutMode::Async => true,
+            SyncMode::Sync => chunk.policy_version == version,
+            SyncMode::Async => true,
         }
     }
 

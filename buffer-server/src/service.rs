@@ -20,12 +20,12 @@ use tokio_util::sync::CancellationToken;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::auth;
-use crate::config::{RolloutMode, ServerConfig};
+use crate::config::{ServerConfig, SyncMode};
 use crate::demos::{DemoTable, InsertOutcome, Origin, TableError, score};
+use crate::error::Error;
 use crate::rollouts::RolloutQueue;
 use crate::roster::Roster;
-use crate::store::{DemoStore, SubmitError};
-use crate::validate::ValidationError;
+use crate::store::DemoStore;
 use crate::weights::{Incoming, WeightsTable};
 
 /// Largest BC batch one SampleDemos call may ask for.
@@ -72,7 +72,7 @@ impl Shared {
     pub async fn submit_episodes(
         self: &Arc<Self>,
         batch: EpisodeBatch,
-    ) -> Result<SubmitAck, Status> {
+    ) -> Result<SubmitAck, Error> {
         if self.stages_online_episodes() {
             // Their returns count when they are committed, in canonical order.
             return self.stage(batch.episodes).await;
@@ -101,10 +101,10 @@ impl Shared {
     /// version's commit (arrival order across actors must not shape the table). Before any
     /// weights there is no version cycle, and async mode keeps arrival order.
     fn stages_online_episodes(&self) -> bool {
-        self.config.rollouts.mode == RolloutMode::Sync && self.weights.latest().is_some()
+        self.config.rollouts.mode == SyncMode::Sync && self.weights.latest().is_some()
     }
 
-    async fn stage(self: &Arc<Self>, episodes: Vec<Episode>) -> Result<SubmitAck, Status> {
+    async fn stage(self: &Arc<Self>, episodes: Vec<Episode>) -> Result<SubmitAck, Error> {
         self.store_episodes(move |store| store.stage(episodes))
             .await
     }
@@ -112,15 +112,14 @@ impl Shared {
     /// Sync mode: version `version`'s rollout batch was handed to the learner, so every
     /// episode of that version is staged (an actor submits its episodes before its chunk);
     /// they enter the table now, before the learner's BC for that version samples.
-    pub async fn commit_online_episodes(self: &Arc<Self>, version: u64) -> Result<(), Status> {
-        if self.config.rollouts.mode != RolloutMode::Sync {
+    pub async fn commit_online_episodes(self: &Arc<Self>, version: u64) -> Result<(), Error> {
+        if self.config.rollouts.mode != SyncMode::Sync {
             return Ok(());
         }
         let shared = Arc::clone(self);
         let committed = tokio::task::spawn_blocking(move || shared.store.commit_through(version))
             .await
-            .map_err(|e| Status::internal(format!("commit task failed: {e}")))?
-            .map_err(submit_status)?;
+            .map_err(|e| Error::Internal(format!("commit task failed: {e}")))??;
         self.record_returns(committed.returns);
         Ok(())
     }
@@ -129,7 +128,7 @@ impl Shared {
         self: &Arc<Self>,
         episodes: Vec<Episode>,
         origin: Origin,
-    ) -> Result<SubmitAck, Status> {
+    ) -> Result<SubmitAck, Error> {
         self.store_episodes(move |store| store.submit(episodes, origin))
             .await
     }
@@ -137,13 +136,12 @@ impl Shared {
     /// Runs a store write (it fsyncs) off the async threads and acknowledges what it took.
     async fn store_episodes(
         self: &Arc<Self>,
-        write: impl FnOnce(&DemoStore) -> Result<InsertOutcome, SubmitError> + Send + 'static,
-    ) -> Result<SubmitAck, Status> {
+        write: impl FnOnce(&DemoStore) -> Result<InsertOutcome, Error> + Send + 'static,
+    ) -> Result<SubmitAck, Error> {
         let shared = Arc::clone(self);
         let outcome = tokio::task::spawn_blocking(move || write(&shared.store))
             .await
-            .map_err(|e| Status::internal(format!("submit task failed: {e}")))?
-            .map_err(submit_status)?;
+            .map_err(|e| Error::Internal(format!("submit task failed: {e}")))??;
         self.accepted_episodes
             .fetch_add(outcome.episodes, Ordering::Relaxed);
         Ok(SubmitAck {
@@ -153,30 +151,18 @@ impl Shared {
     }
 
     /// Validates and queues a rollout chunk (gRPC SubmitRollouts and the shm uplink).
-    pub fn submit_rollout(&self, chunk: RolloutChunk) -> Result<SubmitAck, Status> {
+    pub fn submit_rollout(&self, chunk: RolloutChunk) -> Result<SubmitAck, Error> {
         self.store.with_validator(|validator| {
-            let schema = validator.check_rollout(&chunk).map_err(invalid)?;
+            let schema = validator.check_rollout(&chunk)?;
             if let Some(schema) = schema {
                 validator.adopt(schema);
             }
-            Ok::<_, Status>(())
+            Ok::<_, Error>(())
         })?;
         let rows = u64::from(chunk.num_steps) * chunk.env_slots.len() as u64;
         self.rollouts.push(chunk);
         metrics::counter!("headstart_rollout_steps_total").increment(rows);
         Ok(SubmitAck { accepted: 1, rows })
-    }
-}
-
-fn invalid(error: ValidationError) -> Status {
-    Status::invalid_argument(error.0)
-}
-
-fn submit_status(error: SubmitError) -> Status {
-    match error {
-        SubmitError::Invalid(e) => invalid(e),
-        SubmitError::Table(e) => Status::invalid_argument(e.to_string()),
-        SubmitError::Persist(e) => Status::internal(e.to_string()),
     }
 }
 
@@ -256,11 +242,11 @@ impl BufferServer for BufferService {
         while let Some(episode) = stream.message().await? {
             validator
                 .check_episode(episodes.len(), &episode, &mut candidate)
-                .map_err(invalid)?;
+                .map_err(Error::from)?;
             bytes += episode.observations.len();
             validator
                 .check_call_size(episodes.len() + 1, bytes)
-                .map_err(invalid)?;
+                .map_err(Error::from)?;
             episodes.push(episode);
         }
         let ack = self.shared.submit(episodes, Origin::Offline).await?;
@@ -301,12 +287,9 @@ impl BufferServer for BufferService {
                     observations.extend_from_slice(&obs);
                     actions.extend_from_slice(&acts);
                 }
-                Ok((observations, actions))
+                Ok::<_, TableError>((observations, actions))
             })
-            .map_err(|e| match e {
-                TableError::Empty => Status::failed_precondition("the demos table is empty"),
-                other => Status::internal(other.to_string()),
-            })?;
+            .map_err(Error::from)?;
         metrics::counter!("headstart_demos_sampled_rows_total").increment(actions.len() as u64);
         let shape = self
             .shared
@@ -333,10 +316,10 @@ impl BufferServer for BufferService {
         let mut stream = request.into_inner();
         let mut incoming = Incoming::default();
         while let Some(chunk) = stream.message().await? {
-            incoming.push(chunk).map_err(invalid)?;
+            incoming.push(chunk).map_err(Error::from)?;
         }
-        let weights = incoming.finish().map_err(invalid)?;
-        let version = self.shared.weights.publish(weights).map_err(invalid)?;
+        let weights = incoming.finish().map_err(Error::from)?;
+        let version = self.shared.weights.publish(weights).map_err(Error::from)?;
         Ok(Response::new(PublishAck { version }))
     }
 

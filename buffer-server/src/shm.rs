@@ -195,13 +195,14 @@ pub async fn ingest(
             continue;
         }
         let result = match message.kind {
-            None => Err(tonic::Status::invalid_argument("kind: not set")),
+            None => Err(crate::Error::invalid("kind", "not set")),
             Some(Kind::Episodes(batch)) => shared.submit_episodes(batch).await.map(|_| ()),
             Some(Kind::Rollout(chunk)) => shared.submit_rollout(*chunk).map(|_| ()),
         };
-        let rejected = result.err().map(|status| {
-            reject(&envelope.publisher, envelope.sequence, status.message());
-            status.message().to_owned()
+        let rejected = result.err().map(|error| {
+            let message = error.to_string();
+            reject(&envelope.publisher, envelope.sequence, &message);
+            message
         });
         if tagged {
             shared.uplink.record(actor_id, session, sequence, rejected);

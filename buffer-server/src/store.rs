@@ -20,24 +20,12 @@ use headstart_proto::v1::{Episode, EpisodeBatch};
 use prost::Message;
 
 use crate::config::DemosConfig;
-use crate::demos::{
-    DemoStats, DemoTable, InsertOutcome, Origin, TableError, canonical_order, score,
-};
+use crate::demos::{DemoStats, DemoTable, InsertOutcome, Origin, canonical_order, score};
+use crate::error::Error;
 use crate::persist::PersistError;
 use crate::persist::snapshot::{self, Snapshot, StoredRecord};
 use crate::persist::wal::{RecordKind, Wal};
-use crate::validate::{Schema, ValidationError, Validator};
-
-/// Why a submission was not applied.
-#[derive(Debug, thiserror::Error)]
-pub enum SubmitError {
-    #[error(transparent)]
-    Invalid(#[from] ValidationError),
-    #[error(transparent)]
-    Table(#[from] TableError),
-    #[error(transparent)]
-    Persist(#[from] PersistError),
-}
+use crate::validate::{Schema, Validator};
 
 /// Held by writers: the log, the next sequence number and the staged online episodes.
 #[derive(Debug)]
@@ -231,7 +219,7 @@ impl DemoStore {
 
     /// Everything that can refuse `episodes` before they are logged: the wire schema (a
     /// first batch's schema, to adopt once logged) and the table's own checks.
-    fn check(&self, episodes: &[Episode], origin: Origin) -> Result<Option<Schema>, SubmitError> {
+    fn check(&self, episodes: &[Episode], origin: Origin) -> Result<Option<Schema>, Error> {
         let schema = self
             .validator
             .lock()
@@ -245,11 +233,7 @@ impl DemoStore {
     }
 
     /// Validates `episodes` as one call, logs them durably, then applies them.
-    pub fn submit(
-        &self,
-        episodes: Vec<Episode>,
-        origin: Origin,
-    ) -> Result<InsertOutcome, SubmitError> {
+    pub fn submit(&self, episodes: Vec<Episode>, origin: Origin) -> Result<InsertOutcome, Error> {
         let mut writer = self.writer.lock().expect("writer lock");
         let schema = self.check(&episodes, origin)?;
         let kind = match origin {
@@ -283,7 +267,7 @@ impl DemoStore {
 
     /// Sync mode: validates `episodes` (online, one call) and logs them durably, but holds
     /// them out of the table until [`Self::commit_through`] their policy version.
-    pub fn stage(&self, episodes: Vec<Episode>) -> Result<InsertOutcome, SubmitError> {
+    pub fn stage(&self, episodes: Vec<Episode>) -> Result<InsertOutcome, Error> {
         let mut writer = self.writer.lock().expect("writer lock");
         let schema = self.check(&episodes, Origin::Online)?;
         let batch = EpisodeBatch { episodes };
@@ -302,7 +286,7 @@ impl DemoStore {
 
     /// Applies the staged episodes of every policy version up to `version` (one batch per
     /// version, in canonical order), logging the commit first; nothing when none is staged.
-    pub fn commit_through(&self, version: u64) -> Result<Committed, SubmitError> {
+    pub fn commit_through(&self, version: u64) -> Result<Committed, Error> {
         let mut writer = self.writer.lock().expect("writer lock");
         if !writer.staged.iter().any(|e| e.policy_version <= version) {
             return Ok(Committed::default());
@@ -336,8 +320,8 @@ impl DemoStore {
 
     fn publish_gauges(&self) {
         let stats = self.stats();
-        metrics::gauge!("headstart_demos_episodes").set(stats.episodes as f64);
-        metrics::gauge!("headstart_demos_rows").set(stats.rows as f64);
+        metrics::gauge!("headstart_demo_episodes").set(stats.episodes as f64);
+        metrics::gauge!("headstart_demo_rows").set(stats.rows as f64);
         metrics::gauge!("headstart_visit_counts_distinct").set(stats.distinct_observations as f64);
     }
 

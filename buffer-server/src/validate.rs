@@ -22,13 +22,26 @@ impl Schema {
     }
 }
 
-/// A rejected submission: the message names the field and position.
+/// A rejected submission: where (the field or the episode, step and env) and what is wrong.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct ValidationError(pub String);
+#[error("{at}: {problem}")]
+pub struct ValidationError {
+    /// `episode 3, step 17`, `rollout, step 2, env 5`, `weights chunk 1 (version 2)`, ...
+    pub at: String,
+    pub problem: String,
+}
 
-fn fail<T>(message: impl Into<String>) -> Result<T, ValidationError> {
-    Err(ValidationError(message.into()))
+impl ValidationError {
+    pub fn new(at: impl Into<String>, problem: impl Into<String>) -> Self {
+        Self {
+            at: at.into(),
+            problem: problem.into(),
+        }
+    }
+}
+
+fn fail<T>(at: impl Into<String>, problem: impl Into<String>) -> Result<T, ValidationError> {
+    Err(ValidationError::new(at, problem))
 }
 
 /// The action count implied by an env id when the config does not give one.
@@ -88,19 +101,25 @@ impl Validator {
         place: &str,
     ) -> Result<Schema, ValidationError> {
         if env_id.is_empty() {
-            return fail(format!("{place}: env_id is empty"));
+            return fail(place, "env_id is empty");
         }
         if spec.dtype != ObsDtype::U8 as i32 {
-            return fail(format!(
-                "{place}: obs_spec.dtype is {} (only OBS_DTYPE_U8 is accepted)",
-                spec.dtype
-            ));
+            return fail(
+                place,
+                format!(
+                    "obs_spec.dtype is {} (only OBS_DTYPE_U8 is accepted)",
+                    spec.dtype
+                ),
+            );
         }
         if spec.shape.is_empty() || spec.shape.contains(&0) {
-            return fail(format!(
-                "{place}: obs_spec.shape {:?} must be non-empty with no zero dimension",
-                spec.shape
-            ));
+            return fail(
+                place,
+                format!(
+                    "obs_spec.shape {:?} must be non-empty with no zero dimension",
+                    spec.shape
+                ),
+            );
         }
         let schema = match self.schema.as_ref().or(candidate.as_ref()) {
             Some(schema) => schema.clone(),
@@ -108,9 +127,10 @@ impl Validator {
                 if let Some(wanted) = &self.config.env_id
                     && wanted != env_id
                 {
-                    return fail(format!(
-                        "{place}: env_id {env_id:?} but this server takes {wanted:?}"
-                    ));
+                    return fail(
+                        place,
+                        format!("env_id {env_id:?} but this server takes {wanted:?}"),
+                    );
                 }
                 let schema = Schema {
                     env_id: env_id.to_owned(),
@@ -129,16 +149,22 @@ impl Validator {
             }
         };
         if schema.env_id != env_id {
-            return fail(format!(
-                "{place}: env_id {env_id:?} but this server takes {:?}",
-                schema.env_id
-            ));
+            return fail(
+                place,
+                format!(
+                    "env_id {env_id:?} but this server takes {:?}",
+                    schema.env_id
+                ),
+            );
         }
         if schema.obs_shape != spec.shape {
-            return fail(format!(
-                "{place}: obs_spec.shape {:?} but this server takes {:?}",
-                spec.shape, schema.obs_shape
-            ));
+            return fail(
+                place,
+                format!(
+                    "obs_spec.shape {:?} but this server takes {:?}",
+                    spec.shape, schema.obs_shape
+                ),
+            );
         }
         Ok(schema)
     }
@@ -154,50 +180,59 @@ impl Validator {
         let place = format!("episode {index}");
         let Some(spec) = &episode.obs_spec else {
             if episode.env_id.is_empty() {
-                return fail(format!("{place}: env_id is empty"));
+                return fail(&place, "env_id is empty");
             }
-            return fail(format!("{place}: obs_spec is missing"));
+            return fail(&place, "obs_spec is missing");
         };
         let schema = self.expect_schema(candidate, &episode.env_id, spec, &place)?;
         let steps = episode.actions.len();
         if steps == 0 {
-            return fail(format!("{place}: no steps (actions is empty)"));
+            return fail(&place, "no steps (actions is empty)");
         }
         if steps > self.config.max_episode_steps {
-            return fail(format!(
-                "{place}: {steps} steps, more than the limit of {}",
-                self.config.max_episode_steps
-            ));
+            return fail(
+                &place,
+                format!(
+                    "{steps} steps, more than the limit of {}",
+                    self.config.max_episode_steps
+                ),
+            );
         }
         let want = steps * schema.obs_len();
         if episode.observations.len() != want {
-            return fail(format!(
-                "{place}: observations hold {} bytes, expected {steps} steps x {} = {want}",
-                episode.observations.len(),
-                schema.obs_len()
-            ));
+            return fail(
+                &place,
+                format!(
+                    "observations hold {} bytes, expected {steps} steps x {} = {want}",
+                    episode.observations.len(),
+                    schema.obs_len()
+                ),
+            );
         }
         if episode.rewards.len() != steps {
-            return fail(format!(
-                "{place}: {} rewards for {steps} actions",
-                episode.rewards.len()
-            ));
+            return fail(
+                &place,
+                format!("{} rewards for {steps} actions", episode.rewards.len()),
+            );
         }
         if let Some(step) = episode
             .actions
             .iter()
             .position(|&a| u32::from(a) >= schema.num_actions)
         {
-            return fail(format!(
-                "{place}, step {step}: action {} out of range 0..{}",
-                episode.actions[step], schema.num_actions
-            ));
+            return fail(
+                format!("{place}, step {step}"),
+                format!(
+                    "action {} out of range 0..{}",
+                    episode.actions[step], schema.num_actions
+                ),
+            );
         }
         if let Some(step) = episode.rewards.iter().position(|r| !r.is_finite()) {
-            return fail(format!(
-                "{place}, step {step}: reward {} is not finite",
-                episode.rewards[step]
-            ));
+            return fail(
+                format!("{place}, step {step}"),
+                format!("reward {} is not finite", episode.rewards[step]),
+            );
         }
         Ok(())
     }
@@ -205,7 +240,7 @@ impl Validator {
     /// Checks a whole call's episodes; returns the schema to adopt once it is applied.
     pub fn check_episodes(&self, episodes: &[Episode]) -> Result<Option<Schema>, ValidationError> {
         if episodes.is_empty() {
-            return fail("episodes: the call holds no episodes");
+            return fail("episodes", "the call holds no episodes");
         }
         self.check_call_size(
             episodes.len(),
@@ -221,16 +256,22 @@ impl Validator {
     /// Size limits of one call.
     pub fn check_call_size(&self, episodes: usize, bytes: usize) -> Result<(), ValidationError> {
         if episodes > self.config.max_episodes_per_call {
-            return fail(format!(
-                "episodes: {episodes} in one call, more than the limit of {}",
-                self.config.max_episodes_per_call
-            ));
+            return fail(
+                "episodes",
+                format!(
+                    "{episodes} in one call, more than the limit of {}",
+                    self.config.max_episodes_per_call
+                ),
+            );
         }
         if bytes > self.config.max_bytes_per_call {
-            return fail(format!(
-                "episodes: {bytes} observation bytes in one call, more than the limit of {}",
-                self.config.max_bytes_per_call
-            ));
+            return fail(
+                "episodes",
+                format!(
+                    "{bytes} observation bytes in one call, more than the limit of {}",
+                    self.config.max_bytes_per_call
+                ),
+            );
         }
         Ok(())
     }
@@ -239,34 +280,40 @@ impl Validator {
     pub fn check_rollout(&self, chunk: &RolloutChunk) -> Result<Option<Schema>, ValidationError> {
         let Some(spec) = &chunk.obs_spec else {
             if chunk.env_id.is_empty() {
-                return fail("rollout: env_id is empty");
+                return fail("rollout", "env_id is empty");
             }
-            return fail("rollout: obs_spec is missing");
+            return fail("rollout", "obs_spec is missing");
         };
         let mut candidate = None;
         let schema = self.expect_schema(&mut candidate, &chunk.env_id, spec, "rollout")?;
         let envs = chunk.env_slots.len();
         if envs == 0 {
-            return fail("rollout: env_slots is empty");
+            return fail("rollout", "env_slots is empty");
         }
         if chunk.num_steps == 0 {
-            return fail("rollout: num_steps is 0");
+            return fail("rollout", "num_steps is 0");
         }
         let steps = chunk.num_steps as usize;
         if steps > self.config.max_episode_steps {
-            return fail(format!(
-                "rollout: num_steps {steps} over the limit of {}",
-                self.config.max_episode_steps
-            ));
+            return fail(
+                "rollout",
+                format!(
+                    "num_steps {steps} over the limit of {}",
+                    self.config.max_episode_steps
+                ),
+            );
         }
         let n = steps * envs;
         if chunk.observations.len() != n * schema.obs_len() {
-            return fail(format!(
-                "rollout: observations hold {} bytes, expected {steps} steps x {envs} envs x {} = {}",
-                chunk.observations.len(),
-                schema.obs_len(),
-                n * schema.obs_len()
-            ));
+            return fail(
+                "rollout",
+                format!(
+                    "observations hold {} bytes, expected {steps} steps x {envs} envs x {} = {}",
+                    chunk.observations.len(),
+                    schema.obs_len(),
+                    n * schema.obs_len()
+                ),
+            );
         }
         let lengths = [
             ("actions", chunk.actions.len()),
@@ -280,16 +327,20 @@ impl Validator {
         ];
         for (name, len) in lengths {
             if len != n {
-                return fail(format!(
-                    "rollout: {name} has {len} entries, expected num_steps x envs = {n}"
-                ));
+                return fail(
+                    "rollout",
+                    format!("{name} has {len} entries, expected num_steps x envs = {n}"),
+                );
             }
         }
         if chunk.bootstrap_values.len() != envs {
-            return fail(format!(
-                "rollout: bootstrap_values has {} entries, expected one per env ({envs})",
-                chunk.bootstrap_values.len()
-            ));
+            return fail(
+                "rollout",
+                format!(
+                    "bootstrap_values has {} entries, expected one per env ({envs})",
+                    chunk.bootstrap_values.len()
+                ),
+            );
         }
         let at = |i: usize| format!("step {}, env {}", i / envs, i % envs);
         if let Some(i) = chunk
@@ -297,12 +348,13 @@ impl Validator {
             .iter()
             .position(|&a| u32::from(a) >= schema.num_actions)
         {
-            return fail(format!(
-                "rollout, {}: action {} out of range 0..{}",
-                at(i),
-                chunk.actions[i],
-                schema.num_actions
-            ));
+            return fail(
+                format!("rollout, {}", at(i)),
+                format!(
+                    "action {} out of range 0..{}",
+                    chunk.actions[i], schema.num_actions
+                ),
+            );
         }
         for (name, column) in [
             ("log_prob", &chunk.log_probs),
@@ -311,15 +363,14 @@ impl Validator {
             ("truncation_value", &chunk.truncation_values),
         ] {
             if let Some(i) = column.iter().position(|v| !v.is_finite()) {
-                return fail(format!(
-                    "rollout, {}: {name} {} is not finite",
-                    at(i),
-                    column[i]
-                ));
+                return fail(
+                    format!("rollout, {}", at(i)),
+                    format!("{name} {} is not finite", column[i]),
+                );
             }
         }
         if let Some(e) = chunk.bootstrap_values.iter().position(|v| !v.is_finite()) {
-            return fail(format!("rollout, env {e}: bootstrap_value is not finite"));
+            return fail(format!("rollout, env {e}"), "bootstrap_value is not finite");
         }
         Ok(candidate)
     }

@@ -37,10 +37,13 @@ impl WeightsTable {
                 false
             }
             Some(current) if current.version >= version => {
-                result = Err(ValidationError(format!(
-                    "weights: version {version} is not newer than the served version {}",
-                    current.version
-                )));
+                result = Err(ValidationError::new(
+                    "weights",
+                    format!(
+                        "version {version} is not newer than the served version {}",
+                        current.version
+                    ),
+                ));
                 false
             }
             _ => {
@@ -89,15 +92,16 @@ impl Default for Incoming {
 impl Incoming {
     pub fn push(&mut self, chunk: WeightsChunk) -> Result<(), ValidationError> {
         if self.chunks == 0 && chunk.model_spec.is_none() {
-            return Err(ValidationError(
-                "weights chunk 0: model_spec is missing".into(),
+            return Err(ValidationError::new(
+                "weights chunk 0",
+                "model_spec is missing",
             ));
         }
         self.chunks += 1;
         if let Some(weights) = self
             .reassembler
             .push(chunk)
-            .map_err(|e| ValidationError(e.to_string()))?
+            .map_err(|e| ValidationError::new(e.at, e.problem))?
         {
             self.complete = Some(weights);
         }
@@ -106,14 +110,17 @@ impl Incoming {
 
     pub fn finish(self) -> Result<Weights, ValidationError> {
         let Some(weights) = self.complete else {
-            return Err(ValidationError(if self.chunks == 0 {
-                "weights: the stream held no chunks".into()
-            } else {
-                "weights: the stream ended before total_len bytes arrived".into()
-            }));
+            return Err(ValidationError::new(
+                "weights",
+                if self.chunks == 0 {
+                    "the stream held no chunks"
+                } else {
+                    "the stream ended before total_len bytes arrived"
+                },
+            ));
         };
         if weights.safetensors.is_empty() {
-            return Err(ValidationError("weights: safetensors is empty".into()));
+            return Err(ValidationError::new("weights", "safetensors is empty"));
         }
         Ok(weights)
     }

@@ -7,7 +7,7 @@ mod common;
 use std::collections::HashMap;
 
 use common::episode;
-use headstart_buffer_server::config::{DemosConfig, OfflinePolicy, RankMode};
+use headstart_buffer_server::config::{DemosConfig, OfflinePolicy, Rank};
 use headstart_buffer_server::demos::{DemoTable, Origin};
 use headstart_proto::v1::Episode;
 use proptest::prelude::*;
@@ -92,13 +92,13 @@ proptest! {
     fn invariants_hold_in_every_mode(
         batches in prop::collection::vec(arb_batch(), 1..12),
         capacity in 1usize..20,
-        mode in prop::sample::select(vec![RankMode::Rapid, RankMode::Fifo, RankMode::OnePerLevel]),
+        mode in prop::sample::select(vec![Rank::Rapid, Rank::Fifo, Rank::OnePerLevel]),
         pinned in any::<bool>(),
         truncation in any::<bool>(),
     ) {
         let mut table = DemoTable::new(DemosConfig {
             capacity,
-            mode,
+            rank: mode,
             offline: if pinned { OfflinePolicy::Pinned } else { OfflinePolicy::Ranked },
             row_truncation: truncation,
             ..DemosConfig::default()
@@ -118,7 +118,7 @@ proptest! {
                     pinned_ids.push(id);
                 }
                 table.check_invariants().map_err(TestCaseError::fail)?;
-                if mode != RankMode::OnePerLevel {
+                if mode != Rank::OnePerLevel {
                     prop_assert!(table.rows() <= capacity);
                 }
                 let ids: Vec<u64> = table.episodes().map(|(id, _)| id).collect();

@@ -4,13 +4,13 @@
 mod common;
 
 use common::episode;
-use headstart_buffer_server::config::{DemosConfig, FillPolicy, OfflinePolicy, RankMode, TieBreak};
+use headstart_buffer_server::config::{DemosConfig, Fill, OfflinePolicy, Rank, TieBreak};
 use headstart_buffer_server::demos::{DemoTable, Origin, TableError};
 
-fn table(capacity: usize, mode: RankMode) -> DemoTable {
+fn table(capacity: usize, rank: Rank) -> DemoTable {
     DemoTable::new(DemosConfig {
         capacity,
-        mode,
+        rank,
         ..DemosConfig::default()
     })
 }
@@ -29,7 +29,7 @@ fn close(a: f64, b: f64) {
 
 #[test]
 fn rapid_score_terms_match_the_hand_computation() {
-    let mut t = table(100, RankMode::Rapid);
+    let mut t = table(100, Rank::Rapid);
     // A: obs 1,2,1, return 0.5. After counting A: N(1)=2, N(2)=1.
     t.insert(vec![episode(0, &[1, 2, 1], 0.5)], Origin::Online);
     let (_, a) = t.episodes().next().unwrap();
@@ -59,7 +59,7 @@ fn rapid_score_terms_match_the_hand_computation() {
 
 #[test]
 fn counts_cover_episodes_that_are_not_kept() {
-    let mut t = table(2, RankMode::Rapid);
+    let mut t = table(2, Rank::Rapid);
     t.insert(vec![episode(0, &[9, 9], 1.0)], Origin::Online);
     // Longer than the capacity: counted, then evicted at once.
     let outcome = t.insert(vec![episode(1, &[9, 9, 9], 1.0)], Origin::Online);
@@ -74,7 +74,7 @@ fn counts_cover_episodes_that_are_not_kept() {
 
 #[test]
 fn rapid_keeps_the_best_whole_episodes() {
-    let mut t = table(4, RankMode::Rapid);
+    let mut t = table(4, Rank::Rapid);
     t.insert(vec![episode(0, &[1, 2, 1], 0.5)], Origin::Online);
     t.insert(vec![episode(1, &[2, 3], 1.0)], Origin::Online);
     // 5 rows > 4: the lower-scoring A goes whole.
@@ -119,7 +119,7 @@ fn among_equal_scores_the_newer_episode_wins() {
 
 #[test]
 fn fifo_keeps_the_newest_regardless_of_score() {
-    let mut t = table(4, RankMode::Fifo);
+    let mut t = table(4, Rank::Fifo);
     t.insert(vec![episode(0, &[1, 2], 1.0)], Origin::Online);
     t.insert(vec![episode(1, &[3, 4], 0.0)], Origin::Online);
     t.insert(vec![episode(2, &[5, 6], 0.0)], Origin::Online);
@@ -129,7 +129,7 @@ fn fifo_keeps_the_newest_regardless_of_score() {
 
 #[test]
 fn one_per_level_keeps_best_return_then_fewest_steps_and_no_cap() {
-    let mut t = table(1, RankMode::OnePerLevel);
+    let mut t = table(1, Rank::OnePerLevel);
     t.insert(vec![episode(5, &[1, 2, 3], 0.5)], Origin::Online);
     t.insert(vec![episode(5, &[1, 2, 3, 4, 5], 0.8)], Origin::Online); // higher return wins
     assert_eq!(held(&t), [(5, 5)]);
@@ -177,7 +177,7 @@ fn pinned_demos_are_never_evicted_and_cannot_overfill() {
 
 #[test]
 fn ranked_demos_compete_with_online_episodes() {
-    let mut t = table(2, RankMode::Rapid);
+    let mut t = table(2, Rank::Rapid);
     t.insert(vec![episode(0, &[1, 2], 0.5)], Origin::Offline);
     t.insert(vec![episode(1, &[3, 4], 0.9)], Origin::Online);
     assert_eq!(held(&t), [(1, 2)]);
@@ -187,7 +187,7 @@ fn ranked_demos_compete_with_online_episodes() {
 fn filled_to_capacity_replicates_whole_demos_until_none_fits() {
     let config = DemosConfig {
         capacity: 10,
-        fill: FillPolicy::Replicate,
+        fill: Fill::Replicate,
         seed: 3,
         ..DemosConfig::default()
     };
@@ -215,14 +215,14 @@ fn filled_to_capacity_replicates_whole_demos_until_none_fits() {
 
 #[test]
 fn almost_empty_leaves_room() {
-    let mut t = table(10, RankMode::Rapid);
+    let mut t = table(10, Rank::Rapid);
     t.insert(vec![episode(0, &[1, 2, 3], 1.0)], Origin::Offline);
     assert_eq!(t.rows(), 3);
 }
 
 #[test]
 fn sampling_is_seeded_and_uniform_over_rows() {
-    let mut t = table(100, RankMode::Rapid);
+    let mut t = table(100, Rank::Rapid);
     // Rows: action 0 in a 1-step episode, actions 0,1,2 in a 3-step one (actions = t % 7).
     t.insert(
         vec![episode(0, &[10], 1.0), episode(1, &[20, 21, 22], 1.0)],
@@ -247,15 +247,12 @@ fn sampling_is_seeded_and_uniform_over_rows() {
         };
         assert_eq!(*a, expected);
     }
-    assert_eq!(
-        table(5, RankMode::Rapid).sample(1, 0),
-        Err(TableError::Empty)
-    );
+    assert_eq!(table(5, Rank::Rapid).sample(1, 0), Err(TableError::Empty));
 }
 
 #[test]
 fn restore_gives_back_the_same_table() {
-    let mut t = table(6, RankMode::Rapid);
+    let mut t = table(6, Rank::Rapid);
     for level in 0..6u8 {
         t.insert(
             vec![episode(

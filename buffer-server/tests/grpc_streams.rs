@@ -5,7 +5,7 @@ mod common;
 
 use common::server::{connect, start, stats};
 use common::{ENV, episode};
-use headstart_buffer_server::config::{RolloutMode, ServerConfig};
+use headstart_buffer_server::config::{ServerConfig, SyncMode};
 use headstart_proto::v1::{
     Episode, EpisodeBatch, EpisodeSource, ModelSpec, NextRolloutRequest, ObsDtype, ObsSpec,
     RolloutChunk, WatchWeightsRequest, WeightsChunk,
@@ -105,7 +105,9 @@ async fn weights_are_published_in_chunks_and_streamed_to_every_watcher() {
         .unwrap_err();
     assert_eq!(status.code(), Code::InvalidArgument);
     assert!(
-        status.message().contains("weights chunk 1: offset"),
+        status
+            .message()
+            .contains("weights chunk 1 (version 2): offset"),
         "{}",
         status.message()
     );
@@ -214,7 +216,7 @@ async fn sync_rollouts_are_exact_ordered_and_never_deadlock() {
 async fn async_rollouts_take_the_freshest_and_drop_the_stale() {
     let dir = tempfile::tempdir().unwrap();
     let mut config = ServerConfig::default();
-    config.rollouts.mode = RolloutMode::Async;
+    config.rollouts.mode = SyncMode::Async;
     config.rollouts.max_policy_lag = 1;
     let mut server = start(dir.path(), config).await;
     let client = &mut server.client;
@@ -314,7 +316,7 @@ async fn sync_mode_return_window_does_not_depend_on_arrival_order() {
     for first in [0u32, 1] {
         let dir = tempfile::tempdir().unwrap();
         let mut config = ServerConfig::default();
-        config.rollouts.mode = RolloutMode::Sync;
+        config.rollouts.mode = SyncMode::Sync;
         let mut server = start(dir.path(), config).await;
         let client = &mut server.client;
         client

@@ -11,7 +11,7 @@ use crate::error::LearnerError;
 
 /// A batch of demonstrated (observation, action) rows.
 #[derive(Debug, Clone, PartialEq)]
-pub struct DemoBatch {
+pub struct BcBatch {
     /// `[B * obs_len]` u8.
     pub obs: Vec<u8>,
     pub actions: Vec<u8>,
@@ -47,7 +47,7 @@ pub trait DemoBuffer {
     /// Bytes per observation.
     fn obs_len(&self) -> usize;
     /// `batch_size` rows drawn from `seed` (what `SampleDemos { seed }` returns).
-    fn sample_seeded(&mut self, batch_size: usize, seed: u64) -> Result<DemoBatch, LearnerError>;
+    fn sample_seeded(&mut self, batch_size: usize, seed: u64) -> Result<BcBatch, LearnerError>;
     /// The episodes that finished while policy version `version` acted, in the order the
     /// run saw them (step, then env slot); the buffer applies its own canonical order.
     fn add_online(
@@ -87,7 +87,7 @@ impl DemoSource for SeededSteps<'_> {
 
     /// Draws from the step's own seed; `rng` (the learner's) is not used, as with rows
     /// fetched from a server.
-    fn sample(&mut self, batch_size: usize, _rng: &mut Pcg64) -> Result<DemoBatch, LearnerError> {
+    fn sample(&mut self, batch_size: usize, _rng: &mut Pcg64) -> Result<BcBatch, LearnerError> {
         let seed = bc_sample_seed(self.run_seed, self.next_step);
         self.next_step += 1;
         self.buffer.sample_seeded(batch_size, seed)
@@ -102,18 +102,18 @@ pub trait DemoSource {
     /// Bytes per observation.
     fn obs_len(&self) -> usize;
     /// `batch_size` rows drawn uniformly over rows, with replacement, using `rng`.
-    fn sample(&mut self, batch_size: usize, rng: &mut Pcg64) -> Result<DemoBatch, LearnerError>;
+    fn sample(&mut self, batch_size: usize, rng: &mut Pcg64) -> Result<BcBatch, LearnerError>;
 }
 
 /// Rows of (observation, action) held in memory.
 #[derive(Debug, Clone, Default)]
-pub struct DemoTable {
+pub struct DemoRows {
     obs_len: usize,
     obs: Vec<u8>,
     actions: Vec<u8>,
 }
 
-impl DemoTable {
+impl DemoRows {
     /// A table of `actions.len()` rows; `obs` holds them back to back.
     pub fn new(obs_len: usize, obs: Vec<u8>, actions: Vec<u8>) -> Result<Self, LearnerError> {
         if obs_len == 0 || obs.len() != actions.len() * obs_len {
@@ -135,7 +135,7 @@ impl DemoTable {
     }
 }
 
-impl DemoSource for DemoTable {
+impl DemoSource for DemoRows {
     fn num_rows(&self) -> usize {
         self.actions.len()
     }
@@ -144,12 +144,12 @@ impl DemoSource for DemoTable {
         self.obs_len
     }
 
-    fn sample(&mut self, batch_size: usize, rng: &mut Pcg64) -> Result<DemoBatch, LearnerError> {
+    fn sample(&mut self, batch_size: usize, rng: &mut Pcg64) -> Result<BcBatch, LearnerError> {
         let rows = self.actions.len();
         if rows == 0 {
             return Err(LearnerError::Demos("the demo table is empty".into()));
         }
-        let mut batch = DemoBatch {
+        let mut batch = BcBatch {
             obs: Vec::with_capacity(batch_size * self.obs_len),
             actions: Vec::with_capacity(batch_size),
         };
@@ -167,7 +167,7 @@ impl DemoSource for DemoTable {
 
 /// A fixed table: rows drawn uniformly from `seed`; online episodes are not ranked in
 /// (the serial mode uses the buffer server's RAPID table instead).
-impl DemoBuffer for DemoTable {
+impl DemoBuffer for DemoRows {
     fn num_rows(&self) -> usize {
         self.actions.len()
     }
@@ -176,7 +176,7 @@ impl DemoBuffer for DemoTable {
         self.obs_len
     }
 
-    fn sample_seeded(&mut self, batch_size: usize, seed: u64) -> Result<DemoBatch, LearnerError> {
+    fn sample_seeded(&mut self, batch_size: usize, seed: u64) -> Result<BcBatch, LearnerError> {
         DemoSource::sample(self, batch_size, &mut Pcg64::seed_from_u64(seed))
     }
 

@@ -21,8 +21,8 @@ pub mod rollout;
 pub mod serial;
 pub mod service;
 
-pub use bc::{DemoBatch, DemoSource, DemoTable};
+pub use bc::{BcBatch, DemoRows, DemoSource};
 pub use config::{BcConfig, PpoConfig};
 pub use error::LearnerError;
 pub use learner::{Counters, Learner, LearnerConfig, PpoStats, seeded_rng};
-pub use rollout::{Rollout, collect_rollout};
+pub use rollout::Rollout;

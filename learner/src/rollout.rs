@@ -1,8 +1,5 @@
-//! On-policy rollout batches: the layout PPO consumes, and collecting one from a [`VecEnv`].
-
-use headstart_envs::{EpisodeRecord, VecEnv};
-use headstart_policy::Network;
-use rand_pcg::Pcg64;
+//! On-policy rollout batches: the layout PPO consumes. Collecting one is the actor's
+//! (`headstart_actor::collect_rollout`; the serial mode steps its envs the same way).
 
 use crate::error::LearnerError;
 
@@ -102,58 +99,4 @@ impl Rollout {
         }
         Ok(())
     }
-}
-
-/// Steps `env` for `num_steps` with actions sampled from `net` (seeded `rng`), recording a
-/// [`Rollout`]; finished episodes are appended to `episodes`. The env must have been reset.
-pub fn collect_rollout(
-    env: &mut dyn VecEnv,
-    net: &Network,
-    num_steps: usize,
-    bootstrap_on_timeout: bool,
-    rng: &mut Pcg64,
-    episodes: &mut Vec<EpisodeRecord>,
-) -> Result<Rollout, LearnerError> {
-    let n = env.num_envs();
-    let obs_len: usize = env.obs_shape().iter().product();
-    if obs_len != net.spec().obs_len() || env.num_actions() != net.spec().num_actions() {
-        return Err(LearnerError::Rollout(format!(
-            "env observations ({obs_len} bytes, {} actions) do not fit the model ({} bytes, {} actions)",
-            env.num_actions(),
-            net.spec().obs_len(),
-            net.spec().num_actions()
-        )));
-    }
-    let mut r = Rollout::with_capacity(num_steps, n, obs_len);
-    for _ in 0..num_steps {
-        let obs = env.observations();
-        r.obs.extend_from_slice(obs);
-        // Actions drawn on the host from the seeded RNG (never candle's unseedable one).
-        let act = net.act(obs, rng)?;
-        env.step(&act.actions)?;
-        r.actions.extend_from_slice(&act.actions);
-        r.log_probs.extend_from_slice(&act.log_probs);
-        r.values.extend_from_slice(&act.values);
-        r.rewards.extend_from_slice(env.rewards());
-        r.terminated.extend_from_slice(env.terminated());
-        r.truncated.extend_from_slice(env.truncated());
-        // Time-out bootstrap needs V of the observation the episode was cut at (the env has
-        // already auto-reset the slot, so it comes from `final_observation`).
-        let mut trunc_values = vec![0f32; n];
-        if bootstrap_on_timeout {
-            let cut: Vec<usize> = (0..n)
-                .filter(|&e| env.truncated()[e] && !env.terminated()[e])
-                .collect();
-            if !cut.is_empty() {
-                let v = net.values(&env.final_observations(&cut))?;
-                for (k, &e) in cut.iter().enumerate() {
-                    trunc_values[e] = v[k];
-                }
-            }
-        }
-        r.truncation_values.extend_from_slice(&trunc_values);
-        episodes.extend_from_slice(env.finished_episodes());
-    }
-    r.last_values = net.values(env.observations())?;
-    Ok(r)
 }

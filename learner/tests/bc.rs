@@ -4,7 +4,7 @@
 use candle_core::Device;
 use headstart_learner::bc::DemoSource;
 use headstart_learner::{
-    BcConfig, DemoTable, Learner, LearnerConfig, LearnerError, PpoConfig, Rollout, seeded_rng,
+    BcConfig, DemoRows, Learner, LearnerConfig, LearnerError, PpoConfig, Rollout, seeded_rng,
 };
 use headstart_policy::{ModelSpec, ParamGroup};
 
@@ -27,7 +27,7 @@ fn learner(lr: f64) -> Learner {
 
 /// 40 distinct MiniGrid-like observations (empty cells `1,0,0`, two marked cells per row),
 /// each labelled with one action.
-fn table() -> DemoTable {
+fn table() -> DemoRows {
     let rows = 40;
     let mut obs = Vec::new();
     for r in 0..rows {
@@ -38,7 +38,7 @@ fn table() -> DemoTable {
         obs.extend(o);
     }
     let actions = (0..rows).map(|r| (r * 5 % 7) as u8).collect();
-    DemoTable::new(147, obs, actions).unwrap()
+    DemoRows::new(147, obs, actions).unwrap()
 }
 
 fn group_values(l: &Learner, g: ParamGroup) -> Vec<f32> {
@@ -101,15 +101,15 @@ fn sampling_is_uniform_with_replacement_and_seeded() {
 #[test]
 fn bad_demos_and_bad_rollouts_are_typed_errors() {
     assert!(matches!(
-        DemoTable::new(147, vec![0; 100], vec![0]),
+        DemoRows::new(147, vec![0; 100], vec![0]),
         Err(LearnerError::Demos(_))
     ));
     let mut l = learner(1e-4);
-    let mut empty = DemoTable::new(147, vec![], vec![]).unwrap();
+    let mut empty = DemoRows::new(147, vec![], vec![]).unwrap();
     assert!(matches!(l.bc_step(&mut empty), Err(LearnerError::Demos(_))));
-    let mut wrong = DemoTable::new(10, vec![0; 10], vec![0]).unwrap();
+    let mut wrong = DemoRows::new(10, vec![0; 10], vec![0]).unwrap();
     assert!(matches!(l.bc_step(&mut wrong), Err(LearnerError::Demos(_))));
-    let mut bad_action = DemoTable::new(147, vec![0; 147], vec![9]).unwrap();
+    let mut bad_action = DemoRows::new(147, vec![0; 147], vec![9]).unwrap();
     assert!(matches!(
         l.bc_step(&mut bad_action),
         Err(LearnerError::Demos(_))
@@ -198,7 +198,7 @@ fn procgen_ppo_update_and_bc_step_move_the_shared_network() {
     assert!(stats.policy_loss.is_finite() && stats.value_loss > 0.0);
     let after_ppo = group_values(&l, ParamGroup::Shared);
     assert_ne!(before, after_ppo);
-    let mut demos = DemoTable::new(obs_len, obs[..4 * obs_len].to_vec(), vec![1, 2, 3, 4]).unwrap();
+    let mut demos = DemoRows::new(obs_len, obs[..4 * obs_len].to_vec(), vec![1, 2, 3, 4]).unwrap();
     l.bc_step(&mut demos).unwrap();
     assert_ne!(
         group_values(&l, ParamGroup::Shared),

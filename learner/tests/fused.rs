@@ -4,7 +4,7 @@
 mod common;
 
 use candle_core::Device;
-use headstart_learner::{BcConfig, DemoTable, Learner, LearnerConfig, PpoConfig, collect_rollout};
+use headstart_learner::{BcConfig, DemoRows, Learner, LearnerConfig, PpoConfig};
 use headstart_policy::ModelSpec;
 
 fn learner(candle: bool) -> Learner {
@@ -72,7 +72,7 @@ fn a_ppo_update_and_bc_steps_move_the_parameters_as_candle_does() {
 
     let mut env = common::minigrid_env("MiniGrid-ObstructedMaze-1Dlhb-v0", 8, 4);
     let mut rng = headstart_learner::seeded_rng(4, 3);
-    let rollout = collect_rollout(
+    let rollout = common::rollout_with_one_rng(
         &mut env,
         fused.network(),
         128,
@@ -99,7 +99,7 @@ fn a_ppo_update_and_bc_steps_move_the_parameters_as_candle_does() {
     assert_same_moves(&before, &fused, &candle);
 
     // BC from the rollout's own (observation, action) rows.
-    let mut demos = DemoTable::new(
+    let mut demos = DemoRows::new(
         rollout.obs_len,
         rollout.obs.clone(),
         rollout.actions.clone(),

@@ -10,9 +10,9 @@ use candle_core::Device;
 use headstart_envs::bot::{DEFAULT_MAX_STATES, DemoPolicy, run_episode};
 use headstart_envs::minigrid::{ActionOrder, MiniGridEnv, RngKind, Task};
 use headstart_learner::serial::SerialRun;
-use headstart_learner::{BcConfig, DemoTable, seeded_rng};
+use headstart_learner::{BcConfig, DemoRows, seeded_rng};
 
-fn bot_demos(levels: u64) -> DemoTable {
+fn bot_demos(levels: u64) -> DemoRows {
     let mut env = MiniGridEnv::new(
         Task::from_id("O1Dlhb").unwrap(),
         RngKind::Numpy,
@@ -31,7 +31,7 @@ fn bot_demos(levels: u64) -> DemoTable {
         obs.extend_from_slice(&ep.obs);
         actions.extend_from_slice(&ep.actions);
     }
-    DemoTable::new(147, obs, actions).unwrap()
+    DemoRows::new(147, obs, actions).unwrap()
 }
 
 #[test]

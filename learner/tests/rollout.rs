@@ -2,13 +2,15 @@
 //! the network's at the stored observations, and time-outs carry V(final observation) only
 //! when bootstrapping is switched on.
 
+mod common;
+
 use candle_core::{D, Device};
 use candle_nn::ops::log_softmax;
 use headstart_envs::VecEnv;
 use headstart_envs::minigrid::{
     ActionOrder, MiniGridVecEnv, RngKind, SeedRange, Task, VecEnvConfig,
 };
-use headstart_learner::{collect_rollout, seeded_rng};
+use headstart_learner::seeded_rng;
 use headstart_policy::{ModelSpec, Network, Params};
 
 fn short_env() -> MiniGridVecEnv {
@@ -40,7 +42,7 @@ fn stored_quantities_are_the_networks_and_timeouts_bootstrap_only_when_asked() {
     for bootstrap in [false, true] {
         let mut env = short_env();
         let mut episodes = Vec::new();
-        let r = collect_rollout(
+        let r = common::rollout_with_one_rng(
             &mut env,
             &net,
             12,

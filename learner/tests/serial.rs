@@ -6,16 +6,16 @@ use candle_core::Device;
 use headstart_envs::minigrid::MiniGridVecEnv;
 use headstart_learner::metrics::MetricsRow;
 use headstart_learner::serial::SerialRun;
-use headstart_learner::{BcConfig, DemoTable};
+use headstart_learner::{BcConfig, DemoRows};
 
 /// A small fixed demo table (rows of constant-ish obs, action = a function of the obs).
-fn demos() -> DemoTable {
+fn demos() -> DemoRows {
     let rows = 64;
     let obs: Vec<u8> = (0..rows * 147)
         .map(|i| ((i * 7 + i / 147) % 11) as u8)
         .collect();
     let actions: Vec<u8> = (0..rows).map(|r| (r % 3) as u8).collect();
-    DemoTable::new(147, obs, actions).unwrap()
+    DemoRows::new(147, obs, actions).unwrap()
 }
 
 fn config() -> headstart_learner::serial::SerialConfig {
@@ -42,7 +42,7 @@ fn timeless(row: &MetricsRow) -> MetricsRow {
 
 fn run_updates(
     run: &mut SerialRun<MiniGridVecEnv>,
-    demos: &mut DemoTable,
+    demos: &mut DemoRows,
     n: usize,
 ) -> Vec<MetricsRow> {
     (0..n)

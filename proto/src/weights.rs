@@ -11,10 +11,14 @@ use crate::v1::{Weights, WeightsChunk};
 /// Chunk size of PublishWeights and WatchWeights streams (well under the 64 MiB message limit).
 pub const CHUNK_BYTES: usize = 1 << 20;
 
-/// Chunks that do not make up a version: the message says which and where.
+/// Chunks that do not make up a version: which chunk, and what is wrong with it.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct ChunkError(pub String);
+#[error("{at}: {problem}")]
+pub struct ChunkError {
+    /// `weights chunk 3 (version 7)`.
+    pub at: String,
+    pub problem: String,
+}
 
 /// Splits `weights` into chunks of at most [`CHUNK_BYTES`]; the first carries the model
 /// spec. Empty weights still give one (empty) chunk, so the receiver sees the version.
@@ -92,33 +96,41 @@ impl Reassembler {
             self.started = true;
         }
         let Some((version, total_len, _)) = &self.current else {
-            return Err(ChunkError(if self.started {
-                format!("{place}: the stream's version was complete already")
+            let problem = if self.started {
+                "the stream's version was complete already".to_owned()
             } else {
                 format!(
-                    "{place}: offset {} arrived before the version's first chunk",
+                    "offset {} arrived before the version's first chunk",
                     chunk.offset
                 )
-            }));
+            };
+            return Err(ChunkError { at: place, problem });
         };
         let (version, total_len) = (*version, *total_len);
         if chunk.version != version || chunk.total_len != total_len {
-            return Err(ChunkError(format!(
-                "{place}: total_len {} in the middle of version {version} (total_len {total_len})",
-                chunk.total_len
-            )));
+            return Err(ChunkError {
+                at: place,
+                problem: format!(
+                    "total_len {} in the middle of version {version} (total_len {total_len})",
+                    chunk.total_len
+                ),
+            });
         }
         if chunk.offset != self.data.len() as u64 {
-            return Err(ChunkError(format!(
-                "{place}: offset {} but {} bytes came before it",
-                chunk.offset,
-                self.data.len()
-            )));
+            return Err(ChunkError {
+                at: place,
+                problem: format!(
+                    "offset {} but {} bytes came before it",
+                    chunk.offset,
+                    self.data.len()
+                ),
+            });
         }
         if self.data.len() as u64 + chunk.data.len() as u64 > total_len {
-            return Err(ChunkError(format!(
-                "{place}: data runs past total_len {total_len}"
-            )));
+            return Err(ChunkError {
+                at: place,
+                problem: format!("data runs past total_len {total_len}"),
+            });
         }
         self.data.extend_from_slice(&chunk.data);
         if self.data.len() as u64 != total_len {

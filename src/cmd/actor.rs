@@ -11,7 +11,7 @@ use std::io::Write;
 use std::time::Duration;
 
 use anyhow::Context;
-use clap::{Args, ValueEnum};
+use clap::Args;
 use headstart_actor::{ActorConfig, ActorError, Backoff, Role, SyncMode};
 use headstart_envs::EnvError;
 use headstart_envs::procgen::ProcgenError;
@@ -19,12 +19,6 @@ use serde_json::json;
 use tokio_util::sync::CancellationToken;
 
 use super::bad_input;
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum ModeArg {
-    Sync,
-    Async,
-}
 
 #[derive(Args, Debug)]
 pub struct ActorArgs {
@@ -50,8 +44,8 @@ pub struct ActorArgs {
     #[arg(long, default_value_t = 128)]
     pub steps: usize,
     /// sync: wait for version v+1 after a rollout of v; async: act with the newest weights.
-    #[arg(long, value_enum, default_value = "sync")]
-    pub mode: ModeArg,
+    #[arg(long, default_value = "sync", value_name = "sync|async")]
+    pub mode: SyncMode,
     /// Training levels `A..B` (seeds A to B-1).
     #[arg(long, default_value = "0..10000")]
     pub train_levels: String,
@@ -98,7 +92,7 @@ pub struct ActorArgs {
     pub token: Option<String>,
 }
 
-fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
+pub(crate) fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
     let mut config = ActorConfig::rollout(
         &args.server,
         &args.task,
@@ -125,10 +119,7 @@ fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
         .map(str::parse)
         .transpose()
         .map_err(|e: ProcgenError| bad_input(format!("--distribution-mode: {e}")))?;
-    config.mode = match args.mode {
-        ModeArg::Sync => SyncMode::Sync,
-        ModeArg::Async => SyncMode::Async,
-    };
+    config.mode = args.mode;
     config.heartbeat_interval = Duration::from_millis(args.heartbeat_ms.max(1));
     config.backoff = Backoff {
         max: Duration::from_millis(args.max_backoff_ms.max(100)),

@@ -11,7 +11,7 @@ use anyhow::Context;
 use candle_core::Device;
 use clap::Args;
 use headstart_learner::{
-    BcConfig, DemoTable, Learner, LearnerConfig, PpoConfig, Rollout, seeded_rng,
+    BcConfig, DemoRows, Learner, LearnerConfig, PpoConfig, Rollout, seeded_rng,
 };
 use headstart_policy::{ModelSpec, Network, Params};
 use rand::Rng;
@@ -127,7 +127,7 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
     let rows = 10_000;
     let obs: Vec<u8> = (0..rows * 147).map(|_| rng.random_range(0..11u8)).collect();
     let actions: Vec<u8> = (0..rows).map(|_| rng.random_range(0..7u8)).collect();
-    let mut demos = DemoTable::new(147, obs, actions)?;
+    let mut demos = DemoRows::new(147, obs, actions)?;
     let bc = time(20, args.bc_iters, || {
         learner.bc_step(&mut demos)?;
         Ok(())

@@ -228,7 +228,7 @@ impl Collector {
             provenance["return_mean100"] = row.return_mean100.into();
             provenance["episodes_total"] = row.episodes_total.into();
             let exported: usize = episodes.iter().map(|e| e.actions.len()).sum();
-            let table_rows = row.demos_rows;
+            let table_rows = row.demo_rows;
             provenance["table_rows"] = table_rows.into();
             provenance["partial_rows_left_out"] = table_rows.saturating_sub(exported as u64).into();
             let written = write_dataset(&threshold.file, &episodes, &provenance)?;

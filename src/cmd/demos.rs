@@ -2,6 +2,7 @@
 //! expert bot or a random policy, import the paper's `.npy` buffers, replay-verify them,
 //! print the paper's buffer table, and export back to the paper's layout.
 
+pub mod client;
 mod export;
 mod generate;
 mod import;
@@ -31,7 +32,7 @@ pub enum DemosCommand {
     /// Write a dataset in the paper's ranking-buffer `.npy` layout.
     Export(export::ExportArgs),
     /// Stream a dataset into a live buffer server (SubmitDemos).
-    Submit(super::demos_server::SubmitArgs),
+    Submit(client::SubmitArgs),
 }
 
 pub fn run(command: DemosCommand) -> anyhow::Result<()> {
@@ -41,7 +42,7 @@ pub fn run(command: DemosCommand) -> anyhow::Result<()> {
         DemosCommand::Verify(args) => verify::run(&args),
         DemosCommand::Stats(args) => stats::run(&args),
         DemosCommand::Export(args) => export::run(&args),
-        DemosCommand::Submit(args) => super::demos_server::submit(&args),
+        DemosCommand::Submit(args) => client::submit(&args),
     }
 }
 

@@ -91,7 +91,7 @@ pub struct EnvFlags {
 }
 
 /// The env an evaluation plays: task and the settings its levels depend on.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct EnvSettings {
     task: String,
     rng: RngKind,
@@ -239,7 +239,7 @@ fn parse_range(flag: &str, text: &str) -> anyhow::Result<SeedRange> {
 /// The BC-only evaluation at the end of pre-training: the pre-trained policy on `episodes`
 /// episodes of the training levels and, when set, of the test levels, sampled actions,
 /// levels spread as `headstart eval` spreads them.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct PretrainEval {
     pub env: EnvSettings,
     /// None: no training-level part (a Procgen run on unlimited levels).

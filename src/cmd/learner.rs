@@ -105,7 +105,9 @@ pub struct LearnerArgs {
 
 /// The BC-only evaluation's settings (None: `--pretrain-eval-episodes 0`); bad flags are
 /// bad input, checked before the learner starts.
-fn pretrain_eval_settings(args: &LearnerArgs) -> anyhow::Result<Option<super::eval::PretrainEval>> {
+pub(crate) fn pretrain_eval_settings(
+    args: &LearnerArgs,
+) -> anyhow::Result<Option<super::eval::PretrainEval>> {
     let env = super::eval::EnvSettings::parse(
         &args.task,
         args.env.rng.as_deref(),
@@ -166,7 +168,7 @@ fn learner_config(args: &LearnerArgs) -> anyhow::Result<LearnerConfig> {
 }
 
 /// The service's config and what is plugged into it; every bad flag is bad input.
-fn service(args: LearnerArgs) -> anyhow::Result<(ServiceConfig, Hooks)> {
+pub(crate) fn service(args: LearnerArgs) -> anyhow::Result<(ServiceConfig, Hooks)> {
     let learner = learner_config(&args)?;
     if args.bebold.is_some_and(|c| !(c.is_finite() && c >= 0.0)) {
         return Err(bad_input("--bebold: a finite weight >= 0"));

@@ -30,8 +30,8 @@ pub fn summary(stats: &StatsReply) -> Value {
         "episodes_in_window": stats.episodes_in_window,
         "episodes_total": stats.episodes_total,
         "actors_alive": stats.actors_alive,
-        "demos_rows": stats.demo_rows,
-        "demos_episodes": stats.demo_episodes,
+        "demo_rows": stats.demo_rows,
+        "demo_episodes": stats.demo_episodes,
         "rollout_chunks_queued": stats.rollout_chunks_queued,
         "rollout_chunks_dropped": stats.rollout_chunks_dropped,
     })

@@ -27,7 +27,7 @@ use headstart_learner::bc::{DemoBuffer, FinishedEpisode};
 use headstart_learner::checkpoint::write_atomic;
 use headstart_learner::metrics::MetricsRow;
 use headstart_learner::serial::{SerialConfig, SerialRun};
-use headstart_learner::{BcConfig, DemoBatch, LearnerConfig, LearnerError, PpoConfig};
+use headstart_learner::{BcBatch, BcConfig, LearnerConfig, LearnerError, PpoConfig};
 use headstart_policy::ModelSpec;
 use headstart_proto::dataset::DatasetReader;
 use headstart_proto::v1::{Episode, EpisodeSource};
@@ -437,12 +437,12 @@ impl DemoBuffer for SerialDemos {
         self.obs_len
     }
 
-    fn sample_seeded(&mut self, batch_size: usize, seed: u64) -> Result<DemoBatch, LearnerError> {
+    fn sample_seeded(&mut self, batch_size: usize, seed: u64) -> Result<BcBatch, LearnerError> {
         let (obs, actions) = self.table.sample(batch_size, seed).map_err(|e| match e {
             TableError::Empty => LearnerError::Demos("the demos table is empty".into()),
             other => LearnerError::Demos(other.to_string()),
         })?;
-        Ok(DemoBatch { obs, actions })
+        Ok(BcBatch { obs, actions })
     }
 
     /// What the server does when the learner takes version `version`'s batch: the

@@ -6,7 +6,7 @@
 //!
 //! Leaves in `runs/<name>/` (or `--run-dir`): `config.toml` (resolved; a first comment names
 //! the transport), `buffer-server.toml`, `metrics.jsonl` (written by the learner itself: its
-//! rows plus `actors_alive`, `demos_rows`, `policy_lag_*`, `test_return`, `wall_s`),
+//! rows plus `actors_alive`, `demo_rows`, `policy_lag_*`, `test_return`, `wall_s`),
 //! `checkpoints/latest.safetensors`, `curve.png` (return_mean100 against frames),
 //! `summary.json` and `logs/<role>.log`. Stdout carries JSON lines (`spawned` with pids,
 //! `update`, `restarted`, `stopped`); stderr one progress line per update.
@@ -19,7 +19,7 @@
 //! seed, not from where it died.
 
 mod children;
-mod plan;
+pub(crate) mod plan;
 pub(crate) mod resolve;
 mod supervise;
 

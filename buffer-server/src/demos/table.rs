@@ -21,7 +21,7 @@ use rand_pcg::Pcg64;
 use super::counts::{ObsId, VisitCounts};
 use super::rank::{RankKey, TotalF64};
 use super::score::{self, ObsProfile, Weights};
-use crate::config::{DemosConfig, FillPolicy, OfflinePolicy, RankMode, TieBreak};
+use crate::config::{DemosConfig, Fill, OfflinePolicy, Rank, TieBreak};
 
 /// The paper's longevity penalty per later insertion (`TieBreak::Longevity`).
 const LONGEVITY_WEIGHT: f64 = 1e-10;
@@ -149,7 +149,7 @@ impl DemoTable {
 
     /// Rejections that depend on the table (episodes are assumed validated).
     pub fn check(&self, episodes: &[Episode], origin: Origin) -> Result<(), TableError> {
-        if self.pins(origin) && self.config.mode != RankMode::OnePerLevel {
+        if self.pins(origin) && self.config.rank != Rank::OnePerLevel {
             let needed: usize = episodes.iter().map(|e| e.actions.len()).sum();
             if self.pinned_rows + needed > self.config.capacity {
                 return Err(TableError::PinnedOverCapacity {
@@ -189,13 +189,13 @@ impl DemoTable {
             new_ids.push(self.store(episode, profile, pinned, false));
         }
         outcome.rescored = self.rescore_touched(touched);
-        outcome.evicted += match self.config.mode {
-            RankMode::Rapid | RankMode::Fifo => self.evict_to_capacity(),
-            RankMode::OnePerLevel => self.keep_best_per_level(&new_ids),
+        outcome.evicted += match self.config.rank {
+            Rank::Rapid | Rank::Fifo => self.evict_to_capacity(),
+            Rank::OnePerLevel => self.keep_best_per_level(&new_ids),
         };
         if origin == Origin::Offline
-            && self.config.fill == FillPolicy::Replicate
-            && self.config.mode != RankMode::OnePerLevel
+            && self.config.fill == Fill::Replicate
+            && self.config.rank != Rank::OnePerLevel
         {
             outcome.replicas = self.replicate(&new_ids);
         }
@@ -239,13 +239,13 @@ impl DemoTable {
     }
 
     fn key(&self, id: u64, stored: &StoredEpisode) -> RankKey {
-        let score = match (self.config.mode, self.config.tie_break) {
-            (RankMode::Fifo, _) => 0.0,
+        let score = match (self.config.rank, self.config.tie_break) {
+            (Rank::Fifo, _) => 0.0,
             // `S - 1e-10 * longevity`, where longevity = insertions since the episode entered
             // = (insertions now) - id: the first term is the same for every stored episode,
             // so `S + 1e-10 * id` orders them the same way and never needs updating.
-            (RankMode::Rapid, TieBreak::Longevity) => stored.score + LONGEVITY_WEIGHT * id as f64,
-            (RankMode::Rapid, TieBreak::Newer) | (RankMode::OnePerLevel, _) => stored.score,
+            (Rank::Rapid, TieBreak::Longevity) => stored.score + LONGEVITY_WEIGHT * id as f64,
+            (Rank::Rapid, TieBreak::Newer) | (Rank::OnePerLevel, _) => stored.score,
         };
         RankKey {
             score: TotalF64(score),

@@ -10,7 +10,7 @@ use tonic::Code;
 
 use super::error::ServiceError;
 use super::link::Link;
-use crate::{DemoBatch, DemoSource, Learner, LearnerConfig, LearnerError};
+use crate::{BcBatch, DemoSource, Learner, LearnerConfig, LearnerError};
 
 /// Largest SampleDemos reply the learner asks for: draws are grouped into calls up to this
 /// size (MiniGrid: a whole update's 5 x 256 rows, or a pre-training group of 100, per call).
@@ -77,7 +77,7 @@ pub async fn fetch_demos(
             .chunks(batch_size * obs_len)
             .zip(reply.actions.chunks(batch_size))
         {
-            batches.push(DemoBatch {
+            batches.push(BcBatch {
                 obs: obs.to_vec(),
                 actions: actions.to_vec(),
             });
@@ -116,11 +116,11 @@ pub async fn bc_phase(
 /// BC batches fetched ahead from the server, handed out in order.
 pub struct Prefetched {
     obs_len: usize,
-    batches: VecDeque<DemoBatch>,
+    batches: VecDeque<BcBatch>,
 }
 
 impl Prefetched {
-    pub fn new(obs_len: usize, batches: Vec<DemoBatch>) -> Self {
+    pub fn new(obs_len: usize, batches: Vec<BcBatch>) -> Self {
         Self {
             obs_len,
             batches: batches.into(),
@@ -139,7 +139,7 @@ impl DemoSource for Prefetched {
 
     /// The next fetched batch (the server drew it with a seed from the learner's run seed,
     /// so `rng` is not needed here).
-    fn sample(&mut self, batch_size: usize, _rng: &mut Pcg64) -> Result<DemoBatch, LearnerError> {
+    fn sample(&mut self, batch_size: usize, _rng: &mut Pcg64) -> Result<BcBatch, LearnerError> {
         let batch = self
             .batches
             .pop_front()

@@ -44,7 +44,8 @@ pub enum LearnerEvent {
         lost: u64,
         weights_sha256: String,
     },
-    Update(UpdateRow),
+    /// Boxed: a row is ten times the size of every other event.
+    Update(Box<UpdateRow>),
     /// A collection's export (`headstart collect`) of the demos table as a dataset.
     Collected(Collected),
     Stopped {
@@ -99,7 +100,7 @@ pub struct UpdateRow {
     pub episodes_in_window: u64,
     pub episodes_total: u64,
     /// The demos table's rows as the server's Stats reported them.
-    pub demos_rows: u64,
+    pub demo_rows: u64,
     pub actors_alive: u32,
     /// Frames the actors reported to the server.
     pub server_frames: u64,
@@ -187,7 +188,7 @@ mod tests {
             return_mean100: None,
             episodes_in_window: 12,
             episodes_total: 12,
-            demos_rows: 900,
+            demo_rows: 900,
             actors_alive: 4,
             server_frames: 6144,
             wall_s: 1.5,
@@ -205,7 +206,7 @@ mod tests {
 
     #[test]
     fn an_update_line_reads_back_as_the_same_row() {
-        let line = to_line(&LearnerEvent::Update(row()));
+        let line = to_line(&LearnerEvent::Update(Box::new(row())));
         let value: Value = serde_json::from_str(&line).unwrap();
         assert_eq!(value["event"], "update");
         assert_eq!(value["policy_loss"], Value::Null, "NaN is written as null");

@@ -396,7 +396,7 @@ pub async fn run(
             return_mean100: server.return_mean100,
             episodes_in_window: server.episodes_in_window,
             episodes_total: server.episodes_total,
-            demos_rows: server.demo_rows,
+            demo_rows: server.demo_rows,
             actors_alive: server.actors_alive,
             server_frames: server.frames,
             wall_s: run.wall_s(),
@@ -423,7 +423,7 @@ pub async fn run(
                 })?,
             None => Vec::new(),
         };
-        let event = LearnerEvent::Update(row);
+        let event = LearnerEvent::Update(Box::new(row));
         // Row, then checkpoint, then publish: a crash between any two leaves a checkpoint
         // that the rows past it are dropped against, and no served version ahead of it.
         if let Some(file) = metrics.as_mut() {

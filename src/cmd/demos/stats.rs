@@ -28,7 +28,7 @@ pub struct StatsArgs {
 pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
     let file = match (&args.file, &args.server) {
         (Some(file), _) => file,
-        (None, Some(server)) => return crate::cmd::demos_server::stats(server, args.json),
+        (None, Some(server)) => return super::client::stats(server, args.json),
         (None, None) => unreachable!("clap requires FILE unless --server is given"),
     };
     let reader = open_dataset(file)?;

@@ -29,8 +29,10 @@ pub struct Resolved {
     pub targets: Targets,
 }
 
-/// Splits the positional inputs into a config path and overrides, applies them, checks.
-pub fn resolve(inputs: &[String], asked: Targets) -> anyhow::Result<Resolved> {
+/// Splits the positional inputs into a config path and overrides, applies them, checks
+/// (without the checks of what this process can run, see [`check_runnable`]). No path: the
+/// default job. Returns the config and whether it came from a file.
+pub fn load(inputs: &[String]) -> anyhow::Result<(RunConfig, bool)> {
     let (overrides, paths): (Vec<&String>, Vec<&String>) =
         inputs.iter().partition(|s| s.contains('='));
     if paths.len() > 1 {
@@ -56,6 +58,12 @@ pub fn resolve(inputs: &[String], asked: Targets) -> anyhow::Result<Resolved> {
     }
     let merged = toml::to_string(&table)?;
     let config = RunConfig::parse(&merged).map_err(|e| bad_input(format!("{shown}: {e}")))?;
+    Ok((config, !paths.is_empty()))
+}
+
+/// [`load`], plus what a `headstart train` of it needs, and its stop targets.
+pub fn resolve(inputs: &[String], asked: Targets) -> anyhow::Result<Resolved> {
+    let (config, from_file) = load(inputs)?;
     check_runnable(&config)?;
     for (flag, target) in [
         ("--target-return", asked.train_return),
@@ -74,7 +82,7 @@ pub fn resolve(inputs: &[String], asked: Targets) -> anyhow::Result<Resolved> {
     }
     let train_return = match asked.train_return {
         Some(t) => Some(t),
-        None if paths.is_empty() && asked.test_return.is_none() => Some(DEFAULT_TARGET_RETURN),
+        None if !from_file && asked.test_return.is_none() => Some(DEFAULT_TARGET_RETURN),
         None => None,
     };
     Ok(Resolved {

@@ -303,7 +303,7 @@ async fn drive(
     for index in 0..config.actors.count {
         spawn_actor(launch, children, &grpc, index)?;
     }
-    let evaluator_args = plan::evaluator_args(config, &grpc);
+    let evaluator_args = plan::evaluator_args(config, &grpc, config.actors.count);
     if let Some(args) = &evaluator_args {
         let pid = children.spawn(Role::Evaluator, args)?;
         print(&json!({"event": "spawned", "role": "evaluator", "pid": pid}));
@@ -492,7 +492,7 @@ fn record(
         "[train] update {} | frames {frames} | return_mean100 {window}{test_text} | actors {} | demos {} rows | {:.0} fps | {wall_s:.0} s",
         outcome.updates,
         row.actors_alive,
-        row.demos_rows,
+        row.demo_rows,
         frames as f64 / wall_s.max(1e-9),
     );
     let reached = if matches!((targets.train_return, ret), (Some(t), Some(r)) if r >= t) {

@@ -3,7 +3,7 @@
 use headstart_proto::v1::Episode;
 
 use super::DemoTable;
-use crate::config::{DemosConfig, RankMode};
+use crate::config::{DemosConfig, Rank};
 use crate::demos::counts::ObsId;
 use crate::demos::score::{self, ObsProfile};
 
@@ -40,7 +40,7 @@ impl DemoTable {
                 table.pinned_rows -= cut;
             }
             table.rescore(id);
-            if !pinned && table.config.mode == RankMode::OnePerLevel {
+            if !pinned && table.config.rank == Rank::OnePerLevel {
                 let stored = &table.episodes[&id];
                 let level = (stored.episode.env_id.clone(), stored.episode.level_seed);
                 table.level_best.insert(level, id);
@@ -49,7 +49,7 @@ impl DemoTable {
         table.next_id = next_id;
         table.batches = batches;
         // A smaller capacity than the snapshot was written with takes effect now.
-        if table.config.mode != RankMode::OnePerLevel {
+        if table.config.rank != Rank::OnePerLevel {
             table.evict_to_capacity();
         }
         table
@@ -71,7 +71,7 @@ impl DemoTable {
         if pinned != self.pinned_rows {
             return Err(format!("pinned rows {} but {pinned}", self.pinned_rows));
         }
-        if self.config.mode != RankMode::OnePerLevel && self.rows > self.config.capacity {
+        if self.config.rank != Rank::OnePerLevel && self.rows > self.config.capacity {
             return Err(format!(
                 "{} rows over capacity {}",
                 self.rows, self.config.capacity

@@ -13,7 +13,7 @@ use headstart_proto::v1::{Episode, StatsRequest};
 use serde_json::json;
 use tokio_stream::wrappers::ReceiverStream;
 
-use super::bad_input;
+use crate::cmd::bad_input;
 
 #[derive(Args)]
 pub struct SubmitArgs {
