@@ -1,222 +1,20 @@
 //! Actors as real processes against a real buffer server: `headstart buffer-server` plus
 //! `headstart actor` processes, with this test acting as the learner over gRPC (publish
-//! weights, take `NextRollout(v)`). Covers sync hand-over ordered by (actor, slot), chunks
+//! weights, take `NextRollout(v)`; the learner process itself: tests/learner.rs). Covers sync hand-over ordered by (actor, slot), chunks
 //! bit-identical to the in-process rollout core, `kill -9` of an actor and its rejoin, an
 //! actor started before its server, and an evaluator on test levels; and the same actor
 //! over the server's shared-memory uplink (`--shm`), through a `kill -9` of the server.
 
-use std::path::{Path, PathBuf};
+mod common;
 
-use candle_core::Device;
 use headstart_actor::{ActorConfig, Slots, build_env, collect_rollout, slot_rng};
 use headstart_envs::minigrid::SeedRange;
-use headstart_policy::{ModelSpec, Params, encode_weights};
-use headstart_proto::MAX_MESSAGE_BYTES;
-use headstart_proto::v1::buffer_server_client::BufferServerClient;
-use headstart_proto::v1::{
-    NextRolloutRequest, RolloutBatch, StatsReply, StatsRequest, WeightsChunk,
-};
-use headstart_transport::probe::PeerProcess;
 use prost::Message;
-use rand::SeedableRng;
-use rand_pcg::Pcg64;
-use serde_json::Value;
-use tonic::transport::Channel;
 
-const EXE: &str = env!("CARGO_BIN_EXE_headstart");
-const TASK: &str = "MiniGrid-Empty-5x5-v0";
-const ENVS: usize = 2;
-const STEPS: usize = 16;
-const SEED: u64 = 3;
-
-/// A child process killed (SIGKILL) when dropped, so a failing test leaves nothing behind.
-struct Proc(PeerProcess);
-
-impl Proc {
-    fn spawn(args: &[&str]) -> Proc {
-        Proc(PeerProcess::spawn(Path::new(EXE), args).unwrap())
-    }
-
-    fn event(&mut self, event: &str) -> Value {
-        self.0.next_event(event).unwrap()
-    }
-
-    fn kill(&mut self) {
-        let _ = self.0.child.kill();
-        let _ = self.0.child.wait();
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        self.kill();
-    }
-}
-
-fn scratch(test: &str) -> PathBuf {
-    let dir =
-        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("actor-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn free_address() -> String {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    listener.local_addr().unwrap().to_string()
-}
-
-/// Starts a buffer server on `listen` and returns it with its `grpc://` address.
-fn server(dir: &Path, listen: &str) -> (Proc, String) {
-    server_with(dir, listen, &[])
-}
-
-/// [`server`] with extra arguments (`--shm NAME`).
-fn server_with(dir: &Path, listen: &str, extra: &[&str]) -> (Proc, String) {
-    let data = dir.join("data");
-    let mut args = vec![
-        "buffer-server",
-        "--listen",
-        listen,
-        "--data-dir",
-        data.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    let mut server = Proc::spawn(&args);
-    let ready = server.event("ready");
-    let grpc = ready["grpc"].as_str().unwrap().to_owned();
-    (server, grpc)
-}
-
-fn actor(grpc: &str, actor_id: u32, extra: &[&str]) -> Proc {
-    actor_with_steps(grpc, actor_id, STEPS, extra)
-}
-
-fn actor_with_steps(grpc: &str, actor_id: u32, steps: usize, extra: &[&str]) -> Proc {
-    let id = actor_id.to_string();
-    let envs = ENVS.to_string();
-    let steps = steps.to_string();
-    let seed = SEED.to_string();
-    let mut args = vec![
-        "actor",
-        "--server",
-        grpc,
-        "--task",
-        TASK,
-        "--envs",
-        &envs,
-        "--actor-id",
-        &id,
-        "--seed",
-        &seed,
-        "--steps",
-        &steps,
-        "--train-levels",
-        "0..50",
-        "--heartbeat-ms",
-        "200",
-    ];
-    args.extend_from_slice(extra);
-    Proc::spawn(&args)
-}
-
-/// The test's stand-in for the learner.
-struct Learner {
-    runtime: tokio::runtime::Runtime,
-    client: BufferServerClient<Channel>,
-    spec: ModelSpec,
-    params: Params,
-}
-
-impl Learner {
-    fn connect(grpc: &str) -> Learner {
-        let runtime = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
-        let uri = grpc.replace("grpc://", "http://");
-        let client = runtime
-            .block_on(BufferServerClient::connect(uri))
-            .unwrap()
-            .max_decoding_message_size(MAX_MESSAGE_BYTES)
-            .max_encoding_message_size(MAX_MESSAGE_BYTES);
-        let spec = ModelSpec::minigrid();
-        let params = Params::init(&spec, &mut Pcg64::seed_from_u64(99), &Device::Cpu).unwrap();
-        Learner {
-            runtime,
-            client,
-            spec,
-            params,
-        }
-    }
-
-    fn weights(&self, version: u64) -> Vec<u8> {
-        encode_weights(&self.spec, version, &self.params.tensor_map()).unwrap()
-    }
-
-    /// Publishes `version` in 64 KiB chunks.
-    fn publish(&mut self, version: u64) {
-        let blob = self.weights(version);
-        let total_len = blob.len() as u64;
-        let chunks: Vec<WeightsChunk> = blob
-            .chunks(64 << 10)
-            .enumerate()
-            .map(|(i, data)| WeightsChunk {
-                version,
-                model_spec: (i == 0).then(|| headstart_proto::v1::ModelSpec {
-                    architecture: "minigrid-mlp".into(),
-                    ..Default::default()
-                }),
-                offset: (i * (64 << 10)) as u64,
-                total_len,
-                data: data.to_vec().into(),
-            })
-            .collect();
-        assert!(chunks.len() > 1, "the weights travel in several chunks");
-        let ack = self
-            .runtime
-            .block_on(self.client.publish_weights(tokio_stream::iter(chunks)))
-            .unwrap()
-            .into_inner();
-        assert_eq!(ack.version, version);
-    }
-
-    fn next_rollout(&mut self, version: u64, steps: usize) -> RolloutBatch {
-        let request = NextRolloutRequest {
-            version,
-            steps: steps as u32,
-            timeout_ms: 120_000,
-        };
-        self.runtime
-            .block_on(self.client.next_rollout(request))
-            .unwrap()
-            .into_inner()
-    }
-
-    fn stats(&mut self) -> StatsReply {
-        self.runtime
-            .block_on(self.client.stats(StatsRequest {}))
-            .unwrap()
-            .into_inner()
-    }
-}
-
-/// (actor, slots, num_steps, version, sequence) of every chunk.
-fn layout(batch: &RolloutBatch) -> Vec<(u32, Vec<u32>, u32, u64, u64)> {
-    batch
-        .chunks
-        .iter()
-        .map(|c| {
-            (
-                c.actor_id,
-                c.env_slots.clone(),
-                c.num_steps,
-                c.policy_version,
-                c.sequence,
-            )
-        })
-        .collect()
-}
+use common::roles::{
+    ENVS, Learner, SEED, STEPS, TASK, actor, layout, listen_address, server, server_with,
+};
+use common::{EXE, scratch};
 
 /// What actor `actor_id` must send for its first rollouts, computed in-process.
 fn expected_chunks(learner: &Learner, actor_id: u32, versions: &[u64]) -> Vec<Vec<u8>> {
@@ -312,8 +110,10 @@ fn two_actors_feed_sync_batches_survive_a_kill_and_rejoin() {
 #[test]
 fn an_actor_started_before_its_server_connects_once_it_is_up() {
     let dir = scratch("early");
-    let listen = free_address();
-    let grpc = format!("grpc://{listen}");
+    // A port a server had: nothing listens on it once that server is gone.
+    let (mut gone, grpc) = server(&dir.join("gone"), "127.0.0.1:0");
+    gone.kill();
+    let listen = listen_address(&grpc);
     let mut early = actor(&grpc, 0, &["--max-rollouts", "1"]);
     // It retries with backoff while nothing listens.
     let down = early.event("disconnected");
@@ -409,8 +209,8 @@ fn bad_actor_arguments_exit_with_code_2() {
 #[test]
 fn actors_reconnect_after_the_server_is_killed_and_restarted() {
     let dir = scratch("restart");
-    let listen = free_address();
-    let (mut server1, grpc) = server(&dir, &listen);
+    let (mut server1, grpc) = server(&dir, "127.0.0.1:0");
+    let listen = listen_address(&grpc);
     let mut learner = Learner::connect(&grpc);
     learner.publish(0);
     let mut a0 = actor(&grpc, 0, &[]);
@@ -430,133 +230,6 @@ fn actors_reconnect_after_the_server_is_killed_and_restarted() {
     let batch = learner.next_rollout(1, ENVS * STEPS);
     assert_eq!(layout(&batch), vec![(0, vec![0, 1], STEPS as u32, 1, 1)]);
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-#[test]
-fn learner_process_trains_on_two_actors_rollouts_and_the_demos_table() {
-    let dir = scratch("learner");
-    let (_server, grpc) = server(&dir, "127.0.0.1:0");
-    // Empty-5x5 times out after 100 steps: every env ends an episode in its first rollout,
-    // so the demos table holds online episodes before the first BC phase.
-    let steps = 100;
-    let _a0 = actor_with_steps(&grpc, 0, steps, &[]);
-    let _a1 = actor_with_steps(&grpc, 1, steps, &[]);
-    let run_dir = dir.join("run");
-    let per_update = 2 * ENVS * steps;
-    let mut learner = Proc::spawn(&[
-        "learner",
-        "--server",
-        &grpc,
-        "--task",
-        TASK,
-        "--steps-per-update",
-        &per_update.to_string(),
-        "--updates",
-        "3",
-        "--seed",
-        "1",
-        "--bc-batches",
-        "2",
-        "--bc-batch-size",
-        "32",
-        "--run-dir",
-        run_dir.to_str().unwrap(),
-    ]);
-    assert_eq!(learner.event("published")["version"], 0);
-    for update in 1..=3u64 {
-        let row = learner.event("update");
-        assert_eq!(row["update"], update, "{row}");
-        assert_eq!(row["policy_version"], update - 1, "{row}");
-        assert_eq!(row["published"], update, "{row}");
-        assert_eq!(row["chunks"], 2, "{row}");
-        assert_eq!(row["steps"], per_update as u64, "{row}");
-        assert_eq!(row["timed_out"], false, "{row}");
-        assert_eq!(row["frames"], update * per_update as u64, "{row}");
-        assert_eq!(row["bc_steps"], 2 * update, "{row}");
-        assert!(row["bc_loss"].as_f64().unwrap().is_finite(), "{row}");
-        assert!(row["policy_loss"].as_f64().unwrap().is_finite(), "{row}");
-        assert!(row["demo_rows"].as_u64().unwrap() > 0, "{row}");
-    }
-    let stopped = learner.event("stopped");
-    assert_eq!(stopped["updates"], 3);
-    assert!(learner.0.child.wait().unwrap().success());
-    let metrics = std::fs::read_to_string(run_dir.join("metrics.jsonl")).unwrap();
-    assert_eq!(metrics.lines().count(), 3);
-    let mut client = Learner::connect(&grpc);
-    assert_eq!(client.stats().weights_version, 3);
-    let _ = std::fs::remove_dir_all(&dir);
-}
-
-#[test]
-fn bad_learner_arguments_exit_with_code_2() {
-    for args in [
-        &["--task", "NoSuchTask"][..],
-        &["--task", TASK, "--steps-per-update", "10"],
-        &["--task", TASK, "--bc-batch-size", "0"],
-    ] {
-        let mut full = vec!["learner", "--server", "grpc://127.0.0.1:1"];
-        full.extend_from_slice(args);
-        let out = std::process::Command::new(EXE)
-            .args(&full)
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(2), "{full:?}: {out:?}");
-    }
-}
-
-/// One distributed run (server, 2 actors, learner) of `updates` updates; the sha256 of the
-/// weights published after each update.
-fn distributed_run(test: &str, actors: u32, updates: u64, bc_batches: &str) -> Vec<String> {
-    let dir = scratch(test);
-    let (_server, grpc) = server(&dir, "127.0.0.1:0");
-    let steps = 100;
-    let _actors: Vec<Proc> = (0..actors)
-        .map(|id| actor_with_steps(&grpc, id, steps, &[]))
-        .collect();
-    let per_update = (actors as usize * ENVS * steps).to_string();
-    let updates_arg = updates.to_string();
-    let mut learner = Proc::spawn(&[
-        "learner",
-        "--server",
-        &grpc,
-        "--task",
-        TASK,
-        "--steps-per-update",
-        &per_update,
-        "--updates",
-        &updates_arg,
-        "--bc-batches",
-        bc_batches,
-        "--bc-batch-size",
-        "32",
-    ]);
-    let hashes = (0..updates)
-        .map(|_| {
-            learner.event("update")["weights_sha256"]
-                .as_str()
-                .unwrap()
-                .to_owned()
-        })
-        .collect();
-    learner.event("stopped");
-    let _ = std::fs::remove_dir_all(&dir);
-    hashes
-}
-
-#[test]
-fn a_sync_distributed_run_is_bitwise_reproducible() {
-    // PPO only: the batch order (actor, slot) and every generator are fixed by the seeds.
-    let first = distributed_run("repro-a", 2, 2, "0");
-    let second = distributed_run("repro-b", 2, 2, "0");
-    assert_eq!(first.len(), 2);
-    assert_ne!(first[0], first[1], "every update changes the weights");
-    assert_eq!(first, second);
-    // With BC from the demos table, one actor. (With two actors and BC the weights differ
-    // run to run today: the demos table's rows depend on the order in which the actors'
-    // episodes arrive, so SampleDemos draws different rows for the same seed.)
-    let first = distributed_run("repro-c", 1, 2, "2");
-    let second = distributed_run("repro-d", 1, 2, "2");
-    assert_eq!(first, second);
 }
 
 /// A shm uplink name no other test or run on this host uses.
@@ -602,13 +275,13 @@ fn an_actor_over_shm_sends_the_same_chunks_as_over_grpc() {
 fn an_actor_over_shm_loses_and_repeats_nothing_through_a_server_kill() {
     let dir = scratch("shm-restart");
     let name = shm_name("restart");
-    let listen = free_address();
     // Async on both ends: the server puts online episodes into the table as they arrive
     // (sync mode stages them for their version's commit), so its stats count them all.
     let config = dir.join("server.toml");
     std::fs::write(&config, "[rollouts]\nmode = \"async\"\n").unwrap();
     let server_args = ["--shm", name.as_str(), "--config", config.to_str().unwrap()];
-    let (mut server1, grpc) = server_with(&dir, &listen, &server_args);
+    let (mut server1, grpc) = server_with(&dir, "127.0.0.1:0", &server_args);
+    let listen = listen_address(&grpc);
     let mut learner = Learner::connect(&grpc);
     learner.publish(0);
     // Async: it streams rollout after rollout with version 0, never waiting for the learner.

@@ -3,20 +3,16 @@
 //! PPO-only MN12S10 run, one JSON object on stdout with well-formed rows, ratios and
 //! curves on disk. No timing thresholds.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::scratch;
+
+use std::path::Path;
 use std::process::Command;
 
 use serde_json::Value;
 
 const EXE: &str = env!("CARGO_BIN_EXE_headstart");
-
-fn scratch(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("bench-train-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 #[test]
 fn bench_train_prints_rows_ratios_and_curves() {

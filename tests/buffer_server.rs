@@ -5,6 +5,10 @@
 //! Python comes from `HEADSTART_PYTHON` (default `<workspace>/.venv/bin/python`); the test
 //! fails, not skips, when it is missing.
 
+mod common;
+
+use common::scratch;
+
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Output, Stdio};
@@ -34,15 +38,6 @@ fn python() -> PathBuf {
         python.display()
     );
     python
-}
-
-/// A fresh directory under cargo's per-test-target tmp dir.
-fn scratch(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("buffer_server-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 struct Server {

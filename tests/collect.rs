@@ -67,7 +67,7 @@ fn collect(dir: &Path, out: &Path) -> (Value, Vec<Value>) {
 
 #[test]
 fn collect_exports_the_table_at_each_threshold_reached() {
-    let dir = common::scratch("collect", "thresholds");
+    let dir = common::scratch("thresholds");
     let out = dir.join("data");
     let (stopped, rows) = collect(&dir.join("a"), &out);
     // 0.99 is out of reach on Empty-5x5 (at least 4 steps: return <= 0.964).

@@ -6,6 +6,10 @@
 //! 16 x 1 give the serial mode's weights on both transports. Real processes (this
 //! executable): the service spawns a buffer server, `demos submit`, a learner and the actors.
 
+mod common;
+
+use common::scratch;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -15,14 +19,6 @@ const EXE: &str = env!("CARGO_BIN_EXE_headstart");
 const STEPS_PER_UPDATE: u64 = 1024;
 const UPDATES: u64 = 4;
 const PRETRAIN_STEPS: u64 = 50;
-
-fn scratch(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("determinism-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 fn dataset() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("data/O1Dlhb_bot.safetensors")

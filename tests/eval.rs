@@ -49,7 +49,7 @@ fn in_unit(row: &Value, key: &str) -> f64 {
 
 #[test]
 fn eval_of_a_serial_checkpoint_covers_the_levels_and_repeats() {
-    let dir = common::scratch("eval", "serial");
+    let dir = common::scratch("serial");
     let run = dir.join("run");
     let run_dir = run.to_str().unwrap();
     serial(&[
@@ -182,7 +182,7 @@ fn dataset() -> String {
 
 #[test]
 fn a_serial_run_that_pretrains_writes_the_bc_only_row_first_and_keeps_it_on_resume() {
-    let dir = common::scratch("eval", "serial-pretrain");
+    let dir = common::scratch("serial-pretrain");
     let run = dir.join("run");
     let demos = dataset();
     let base = [
@@ -240,7 +240,7 @@ fn a_serial_run_that_pretrains_writes_the_bc_only_row_first_and_keeps_it_on_resu
 /// the run folder still work (the resolved config.toml gives eval's defaults).
 #[test]
 fn a_service_run_that_pretrains_writes_the_bc_only_row() {
-    let dir = common::scratch("eval", "service");
+    let dir = common::scratch("service");
     let run = dir.join("run");
     let run_dir = run.to_str().unwrap();
     let mut train = Train::spawn(&[

@@ -85,7 +85,7 @@ fn check_rows(run_dir: &Path) -> Vec<Value> {
 
 #[test]
 fn a_killed_learner_resumes_from_its_checkpoint_and_the_run_goes_on() {
-    let dir = scratch("faults", "learner");
+    let dir = scratch("learner");
     // With an evaluator on held-out levels, one episode per version.
     let config = write_config(
         &dir,
@@ -214,7 +214,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_run_goes_on() {
 
 #[test]
 fn a_killed_buffer_server_restarts_with_its_demos_and_the_run_goes_on() {
-    let dir = scratch("faults", "server");
+    let dir = scratch("server");
     let dataset = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/O1Dlhb_bot.safetensors");
     let config = write_config(&dir, "O1Dlhb", "");
     std::fs::write(

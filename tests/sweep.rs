@@ -43,7 +43,7 @@ fn weights_column(run: &Path) -> Vec<Value> {
 
 #[test]
 fn a_killed_sweep_resumes_where_it_stopped_with_the_same_results() {
-    let dir = scratch("sweep", "resume");
+    let dir = scratch("resume");
     let out = dir.join("sweep");
     let out_arg = out.to_str().unwrap();
 

@@ -9,12 +9,8 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{EXE, Train, read_rows, still_running};
+use common::{EXE, Train, read_rows, scratch, still_running};
 use serde_json::Value;
-
-fn scratch(test: &str) -> PathBuf {
-    common::scratch("train", test)
-}
 
 /// DoorKey-5x5, PPO only, 2 actors x 2 envs, 256 frames per update.
 fn write_config(dir: &Path, total_frames: u64) -> PathBuf {

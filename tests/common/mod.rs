@@ -1,5 +1,6 @@
-//! What the multi-process `headstart train` tests share: a scratch folder, the `Train`
-//! process with its stdout read as JSON lines, and checks on the processes it spawned.
+//! What the multi-process tests share: a scratch folder, the `Train` process with its
+//! stdout read as JSON lines, checks on the processes it spawned, and the roles as
+//! processes ([`roles`]).
 
 #![allow(dead_code)] // each test file uses its own part
 
@@ -9,12 +10,18 @@ use std::process::{Child, ChildStdout, Command, Stdio};
 
 use serde_json::Value;
 
+pub mod roles;
+
 pub const EXE: &str = env!("CARGO_BIN_EXE_headstart");
 
-/// An empty folder for one test, `<prefix>-<test>-<pid>` under the target's temp dir.
-pub fn scratch(prefix: &str, test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("{prefix}-{test}-{}", std::process::id()));
+/// An empty folder for one test, `<test file>-<test>-<pid>` under the target's temp dir.
+pub fn scratch(test: &str) -> PathBuf {
+    // Each test file compiles this module into its own crate, named after the file.
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!(
+        "{}-{test}-{}",
+        env!("CARGO_CRATE_NAME"),
+        std::process::id()
+    ));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
