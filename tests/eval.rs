@@ -86,7 +86,7 @@ fn eval_of_a_serial_checkpoint_covers_the_levels_and_repeats() {
         report["source"]
             .as_str()
             .unwrap()
-            .ends_with("checkpoint.safetensors")
+            .ends_with("checkpoints/latest.safetensors")
     );
     let per_level = report["per_level"].as_array().unwrap();
     let levels: Vec<u64> = per_level
@@ -110,7 +110,7 @@ fn eval_of_a_serial_checkpoint_covers_the_levels_and_repeats() {
     assert!((1.0..=100.0).contains(&length), "{report}");
     // The same seed gives the same output, byte for byte; the checkpoint file itself too.
     assert_eq!(eval_json(&args).1, stdout);
-    let file = run.join("checkpoint.safetensors");
+    let file = run.join("checkpoints").join("latest.safetensors");
     let mut by_file = args;
     by_file[0] = file.to_str().unwrap();
     let (same, _) = eval_json(&by_file);
@@ -169,7 +169,10 @@ fn eval_of_a_serial_checkpoint_covers_the_levels_and_repeats() {
         "--levels",
         "0..4",
     ]);
-    assert!(stderr.contains("checkpoint.safetensors"), "{stderr}");
+    assert!(
+        stderr.contains("checkpoints/latest.safetensors"),
+        "{stderr}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -224,13 +227,14 @@ fn a_serial_run_that_pretrains_writes_the_bc_only_row_first_and_keeps_it_on_resu
     ] {
         in_unit(row, key);
     }
-    assert_eq!(rows[1]["updates"], 1);
-    // The resumed run drops rows past its checkpoint by `updates`; the BC-only row stays.
+    assert_eq!(rows[1]["event"], "update");
+    assert_eq!(rows[1]["update"], 1);
+    // The resumed run drops rows past its checkpoint by `update`; the BC-only row stays.
     serial(&[&base[..], &["--max-frames", "512", "--resume"]].concat());
     let resumed = read_rows(&run.join("metrics.jsonl"));
     assert_eq!(resumed.len(), 3, "{resumed:?}");
     assert_eq!(resumed[0], rows[0]);
-    assert_eq!(resumed[2]["updates"], 2);
+    assert_eq!(resumed[2]["update"], 2);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -170,6 +170,13 @@ impl Learner {
         )?)
     }
 
+    /// sha256 of [`Learner::weights_bytes`]: the learner role's `weights_sha256` of the
+    /// version it publishes after this many updates.
+    pub fn weights_sha256(&self) -> Result<String, LearnerError> {
+        use sha2::Digest;
+        Ok(hex::encode(sha2::Sha256::digest(self.weights_bytes()?)))
+    }
+
     /// One PPO update on `rollout`: GAE, then `epochs` passes of shuffled minibatches.
     pub fn ppo_update(&mut self, rollout: &Rollout) -> Result<PpoStats, LearnerError> {
         let cfg = self.config.ppo.clone();

@@ -1,8 +1,9 @@
-//! Per-update metrics rows (`metrics.jsonl`) and the window of recent training episodes.
+//! Per-update metrics rows (`metrics.jsonl`, one schema for the learner role and the serial
+//! mode) and the window of recent training episodes.
 
 use headstart_envs::EpisodeRecord;
 use headstart_proto::window::ReturnWindow;
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
 
 /// Adds a finished training episode to the window of the last 100 (`return_mean100`, `None`
 /// until the window is full): the same window the buffer server reports in its Stats.
@@ -10,38 +11,97 @@ pub fn push_episode(window: &mut ReturnWindow, episode: &EpisodeRecord) {
     window.push(episode.episode_return, episode.success);
 }
 
-/// One row of `metrics.jsonl`, written after every update. Undefined values (no episode
-/// finished yet, no BC, constant returns) are `null`.
+/// One update: its `metrics.jsonl` row, the same in both modes (the learner role's, also
+/// sent as its `"event": "update"` line, and `train --serial`'s, where one process plays the
+/// server, the only actor and the learner). Undefined values are `null`: no BC, no BeBold,
+/// constant returns, a window not yet full.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MetricsRow {
-    /// Environment frames consumed so far.
+pub struct UpdateRow {
+    /// PPO updates done.
+    pub update: u64,
+    /// The version whose rollouts this update trained on.
+    pub policy_version: u64,
+    /// The version published after it.
+    pub published: u64,
+    /// Frames trained on so far.
     pub frames: u64,
-    /// PPO updates done (= policy version).
-    pub updates: u64,
-    /// Mean return of the last 100 finished training episodes; `None` until 100 have
-    /// finished (a partial window holds the short, lucky episodes).
-    pub return_mean100: Option<f64>,
-    /// Success rate over the same full window.
-    pub success_rate100: Option<f64>,
-    /// Finished training episodes in that window (at most 100).
-    pub episodes_in_window: u64,
-    /// Frames of this update / wall time of this update (rollout + PPO + BC).
-    pub fps: f64,
+    /// Rollout chunks in the batch, and their env steps.
+    pub chunks: usize,
+    pub steps: u64,
+    /// The batch's NextRollout timed out before every actor's rollout arrived.
+    pub timed_out: bool,
+    pub dropped_stale: u64,
+    /// Versions between the one trained on and the ones the chunks were collected with.
+    pub policy_lag_min: Option<u64>,
+    #[serde(deserialize_with = "nullable")]
+    pub policy_lag_avg: f64,
+    pub policy_lag_max: Option<u64>,
+    #[serde(deserialize_with = "nullable")]
     pub policy_loss: f64,
+    #[serde(deserialize_with = "nullable")]
     pub value_loss: f64,
+    #[serde(deserialize_with = "nullable")]
     pub entropy: f64,
+    #[serde(deserialize_with = "nullable")]
     pub approx_kl: f64,
+    #[serde(deserialize_with = "nullable")]
     pub clipfrac: f64,
     pub explained_variance: Option<f64>,
-    /// Mean loss of this update's concurrent BC steps.
+    /// Mean loss of this update's BC steps.
     pub bc_loss: Option<f64>,
-    /// Wall-clock seconds since the run started (including pre-training).
-    pub wall_s: f64,
-    /// Training episodes finished so far.
+    pub bc_steps: u64,
+    /// Mean BeBold intrinsic reward of the batch.
+    pub intrinsic_mean: Option<f64>,
+    /// A full window's mean, null until 100 training episodes have finished.
+    pub return_mean100: Option<f64>,
+    /// Success rate over the same full window (serial mode; the server's Stats carry none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub success_rate100: Option<f64>,
+    pub episodes_in_window: u64,
     pub episodes_total: u64,
+    /// The demos table's rows as the server's Stats reported them.
+    pub demo_rows: u64,
+    pub actors_alive: u32,
+    /// Frames the actors reported to the server.
+    pub server_frames: u64,
+    /// Frames of this update over its wall time (rollout wait or rollout, PPO, BC).
+    #[serde(deserialize_with = "nullable")]
+    pub fps: f64,
+    /// Seconds of training over all of the run's learner processes.
+    #[serde(deserialize_with = "nullable")]
+    pub wall_s: f64,
+    /// sha256 of the published safetensors bytes.
+    pub weights_sha256: String,
+    pub phase_ms: PhaseMs,
+    /// The evaluator's latest evaluation, when one has reported.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_return: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_success: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_policy_version: Option<u64>,
+}
+
+/// Where an update's wall time went, in milliseconds: waiting for this version's rollouts
+/// (actors stepping, transport), the PPO epochs (the BC rows' SampleDemos and the Stats
+/// call run meanwhile), the BC steps; checkpoint and publish follow.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PhaseMs {
+    #[serde(deserialize_with = "nullable")]
+    pub rollout_wait: f64,
+    #[serde(deserialize_with = "nullable")]
+    pub ppo: f64,
+    #[serde(deserialize_with = "nullable")]
+    pub bc: f64,
 }
 
 /// `Some(x)` when finite, `None` for NaN/inf (JSON has no NaN).
 pub fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
+}
+
+/// A number that JSON wrote as `null` (serde_json writes NaN and infinities so) reads back
+/// as NaN, so a row with a diverged loss still parses.
+pub(crate) fn nullable<'de, D: Deserializer<'de>>(deserializer: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(deserializer)?.unwrap_or(f64::NAN))
 }

@@ -33,7 +33,7 @@ use serde::{Deserialize, Serialize};
 use crate::bc::{DemoBuffer, FinishedEpisode, SeededSteps};
 use crate::error::LearnerError;
 use crate::learner::{Learner, LearnerConfig};
-use crate::metrics::{MetricsRow, finite, push_episode};
+use crate::metrics::{PhaseMs, UpdateRow, finite, push_episode};
 use crate::rollout::Rollout;
 use headstart_proto::window::ReturnWindow;
 
@@ -204,11 +204,13 @@ impl<E: VecEnv> SerialRun<E> {
     }
 
     /// One update: rollout, its finished episodes into `demos`, PPO, concurrent BC; returns
-    /// its metrics row.
+    /// its metrics row, in the learner role's schema: this process is the server (its
+    /// window, its demos table), the one actor (one chunk of every env's steps, never
+    /// stale) and the learner.
     pub fn update(
         &mut self,
         mut demos: Option<&mut dyn DemoBuffer>,
-    ) -> Result<MetricsRow, LearnerError> {
+    ) -> Result<UpdateRow, LearnerError> {
         let t0 = Instant::now();
         let num_steps = self.config.steps_per_update / self.env.num_envs();
         let version = self.learner.counters().updates;
@@ -226,21 +228,31 @@ impl<E: VecEnv> SerialRun<E> {
         {
             d.add_online(version, finished)?;
         }
+        let rollout_time = t0.elapsed();
+        let ppo_since = Instant::now();
         let stats = self.learner.ppo_update(&rollout)?;
+        let ppo_time = ppo_since.elapsed();
         // Concurrent imitation: bc_batches BC steps after each PPO update.
+        let bc_since = Instant::now();
         let bc_batches = self.config.learner.bc.bc_batches;
-        let bc_loss = match demos {
+        let bc_loss = match demos.as_deref_mut() {
             Some(d) if bc_batches > 0 && d.num_rows() > 0 => finite(self.bc(d, bc_batches)?),
             _ => None,
         };
+        let bc_time = bc_since.elapsed();
         let c = self.learner.counters();
-        Ok(MetricsRow {
+        Ok(UpdateRow {
+            update: c.updates,
+            policy_version: version,
+            published: c.updates,
             frames: c.frames,
-            updates: c.updates,
-            return_mean100: self.window.mean_return(),
-            success_rate100: self.window.success_rate(),
-            episodes_in_window: self.window.len() as u64,
-            fps: rollout.len() as f64 / t0.elapsed().as_secs_f64(),
+            chunks: 1,
+            steps: rollout.len() as u64,
+            timed_out: false,
+            dropped_stale: 0,
+            policy_lag_min: Some(0),
+            policy_lag_avg: 0.0,
+            policy_lag_max: Some(0),
             policy_loss: stats.policy_loss,
             value_loss: stats.value_loss,
             entropy: stats.entropy,
@@ -248,8 +260,26 @@ impl<E: VecEnv> SerialRun<E> {
             clipfrac: stats.clipfrac,
             explained_variance: finite(stats.explained_variance),
             bc_loss,
-            wall_s: self.wall_offset + self.started.elapsed().as_secs_f64(),
+            bc_steps: c.bc_steps,
+            intrinsic_mean: None,
+            return_mean100: self.window.mean_return(),
+            success_rate100: self.window.success_rate(),
+            episodes_in_window: self.window.len() as u64,
             episodes_total: self.window.total,
+            demo_rows: demos.map_or(0, |d| d.num_rows() as u64),
+            actors_alive: 1,
+            server_frames: c.frames,
+            fps: rollout.len() as f64 / t0.elapsed().as_secs_f64(),
+            wall_s: self.wall_offset + self.started.elapsed().as_secs_f64(),
+            weights_sha256: self.learner.weights_sha256()?,
+            phase_ms: PhaseMs {
+                rollout_wait: rollout_time.as_secs_f64() * 1e3,
+                ppo: ppo_time.as_secs_f64() * 1e3,
+                bc: bc_time.as_secs_f64() * 1e3,
+            },
+            test_return: None,
+            test_success: None,
+            test_policy_version: None,
         })
     }
 

@@ -22,7 +22,7 @@ fn ppo_learns_doorkey_5x5_within_500k_frames() {
         let row = run.update(None).unwrap();
         let r = row.return_mean100.unwrap_or(0.0);
         best = best.max(r);
-        if row.updates.is_multiple_of(10) {
+        if row.update.is_multiple_of(10) {
             eprintln!(
                 "frames {} return_mean100 {r:.3} entropy {:.3} wall {:.1}s",
                 row.frames, row.entropy, row.wall_s

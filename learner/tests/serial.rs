@@ -4,7 +4,7 @@ mod common;
 
 use candle_core::Device;
 use headstart_envs::minigrid::MiniGridVecEnv;
-use headstart_learner::metrics::MetricsRow;
+use headstart_learner::metrics::{PhaseMs, UpdateRow};
 use headstart_learner::serial::SerialRun;
 use headstart_learner::{BcConfig, DemoRows};
 
@@ -31,11 +31,16 @@ fn env() -> MiniGridVecEnv {
     common::minigrid_env("DoorKey-5x5", 4, 7)
 }
 
-/// The row without its timing fields (fps, wall_s), which are not reproducible.
-fn timeless(row: &MetricsRow) -> MetricsRow {
-    MetricsRow {
+/// The row without its timing fields (fps, wall_s, phase_ms), which are not reproducible.
+fn timeless(row: &UpdateRow) -> UpdateRow {
+    UpdateRow {
         fps: 0.0,
         wall_s: 0.0,
+        phase_ms: PhaseMs {
+            rollout_wait: 0.0,
+            ppo: 0.0,
+            bc: 0.0,
+        },
         ..row.clone()
     }
 }
@@ -44,7 +49,7 @@ fn run_updates(
     run: &mut SerialRun<MiniGridVecEnv>,
     demos: &mut DemoRows,
     n: usize,
-) -> Vec<MetricsRow> {
+) -> Vec<UpdateRow> {
     (0..n)
         .map(|_| timeless(&run.update(Some(demos)).unwrap()))
         .collect()

@@ -1,7 +1,8 @@
 //! `headstart train --serial`: a vector env and the learner in one process (no network), for
-//! debugging and tests. Writes `<run-dir>/metrics.jsonl` (one JSON object per PPO update) and
-//! `<run-dir>/checkpoint.safetensors` (every `--checkpoint-every` updates and at the end);
-//! `--resume` continues a run from its checkpoint, bit-identically.
+//! debugging and tests. Writes what the learner role writes, in the same layout:
+//! `<run-dir>/metrics.jsonl` (one row per PPO update, the role's schema) and
+//! `<run-dir>/checkpoints/latest.safetensors` (every `--checkpoint-every` updates and at the
+//! end); `--resume` continues a run from its checkpoint, bit-identically.
 //!
 //! With `--demos`, BC samples the buffer server's own RAPID demos table (one in this
 //! process), filled as `headstart demos submit` fills the server and fed every update's
@@ -25,13 +26,13 @@ use headstart_envs::minigrid::{
 use headstart_envs::procgen::{Game, ProcgenOptions, ProcgenVecEnv};
 use headstart_learner::bc::{DemoBuffer, FinishedEpisode};
 use headstart_learner::checkpoint::write_atomic;
-use headstart_learner::metrics::MetricsRow;
+use headstart_learner::metrics::UpdateRow;
 use headstart_learner::serial::{SerialConfig, SerialRun};
+use headstart_learner::service::LearnerEvent;
 use headstart_learner::{BcBatch, BcConfig, LearnerConfig, LearnerError, PpoConfig};
 use headstart_policy::ModelSpec;
 use headstart_proto::dataset::DatasetReader;
 use headstart_proto::v1::{Episode, EpisodeSource};
-use sha2::Digest;
 
 use super::bad_input;
 
@@ -315,7 +316,9 @@ fn drive<E: VecEnv>(
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(run_dir)
         .with_context(|| format!("creating run dir {}", run_dir.display()))?;
-    let checkpoint = run_dir.join("checkpoint.safetensors");
+    let checkpoint = run_dir.join("checkpoints").join("latest.safetensors");
+    std::fs::create_dir_all(run_dir.join("checkpoints"))
+        .with_context(|| format!("creating {}", run_dir.join("checkpoints").display()))?;
     let metrics_path = run_dir.join("metrics.jsonl");
     let device = headstart_policy::default_device()?;
     let mut run = if args.resume {
@@ -366,16 +369,14 @@ fn drive<E: VecEnv>(
         writeln!(metrics, "{row}")?;
         metrics.flush()?;
     }
-    let mut last: Option<MetricsRow> = None;
+    let mut last: Option<UpdateRow> = None;
     while !run.done() {
         let row = run.update(demo_buffer(&mut demos))?;
-        // The learner role's `weights_sha256`: the weights published as this version.
-        let weights = run.learner().weights_bytes()?;
-        let mut line = serde_json::to_value(&row)?;
-        line["weights_sha256"] = hex::encode(sha2::Sha256::digest(&weights)).into();
-        writeln!(metrics, "{line}")?;
+        // The learner role's line: the row tagged `"event": "update"`.
+        let line = LearnerEvent::Update(Box::new(row.clone()));
+        writeln!(metrics, "{}", headstart_learner::service::to_line(&line))?;
         metrics.flush()?;
-        if args.checkpoint_every > 0 && row.updates.is_multiple_of(args.checkpoint_every) {
+        if args.checkpoint_every > 0 && row.update.is_multiple_of(args.checkpoint_every) {
             write_atomic(&checkpoint, &run.checkpoint_bytes()?)?;
         }
         tracing::info!(
@@ -415,7 +416,7 @@ fn resume_error(path: &Path, e: LearnerError) -> anyhow::Error {
 /// Keeps only the metrics rows up to `updates` (rows written after the last checkpoint are
 /// regenerated, identically, by the resumed run); the learner role resumes the same way.
 fn truncate_metrics(path: &Path, updates: u64) -> anyhow::Result<()> {
-    headstart_learner::checkpoint::truncate_metrics(path, "updates", updates)
+    headstart_learner::checkpoint::truncate_metrics(path, "update", updates)
         .with_context(|| format!("dropping rows past update {updates}"))
 }
 

@@ -1,12 +1,15 @@
 //! What the learner service reports as it goes: one [`LearnerEvent`] per step of the run
 //! (the CLI prints each as one JSON line; `headstart train`'s supervisor reads them back),
-//! and [`UpdateRow`], the row of one update, which is also the line it appends to
-//! `metrics.jsonl`.
+//! and [`UpdateRow`] (`crate::metrics`), the row of one update, which is also the line it
+//! appends to `metrics.jsonl`.
 //!
 //! Rows and events go out through `serde_json::Value` (see [`to_line`]): its map sorts the
 //! keys, so every line reads the same whichever way it was built.
 
-use serde::{Deserialize, Deserializer, Serialize};
+use serde::{Deserialize, Serialize};
+
+use crate::metrics::nullable;
+pub use crate::metrics::{PhaseMs, UpdateRow};
 use serde_json::{Map, Value};
 
 /// Progress as it happens.
@@ -56,82 +59,6 @@ pub enum LearnerEvent {
     },
 }
 
-/// One update of the learner role: its `metrics.jsonl` row (with `"event": "update"`).
-/// Undefined values are `null`: no BC, no BeBold, constant returns, a window not yet full.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct UpdateRow {
-    /// PPO updates done.
-    pub update: u64,
-    /// The version whose rollouts this update trained on.
-    pub policy_version: u64,
-    /// The version published after it.
-    pub published: u64,
-    /// Frames trained on so far.
-    pub frames: u64,
-    /// Rollout chunks in the batch, and their env steps.
-    pub chunks: usize,
-    pub steps: u64,
-    /// The batch's NextRollout timed out before every actor's rollout arrived.
-    pub timed_out: bool,
-    pub dropped_stale: u64,
-    /// Versions between the one trained on and the ones the chunks were collected with.
-    pub policy_lag_min: Option<u64>,
-    #[serde(deserialize_with = "nullable")]
-    pub policy_lag_avg: f64,
-    pub policy_lag_max: Option<u64>,
-    #[serde(deserialize_with = "nullable")]
-    pub policy_loss: f64,
-    #[serde(deserialize_with = "nullable")]
-    pub value_loss: f64,
-    #[serde(deserialize_with = "nullable")]
-    pub entropy: f64,
-    #[serde(deserialize_with = "nullable")]
-    pub approx_kl: f64,
-    #[serde(deserialize_with = "nullable")]
-    pub clipfrac: f64,
-    pub explained_variance: Option<f64>,
-    /// Mean loss of this update's BC steps.
-    pub bc_loss: Option<f64>,
-    pub bc_steps: u64,
-    /// Mean BeBold intrinsic reward of the batch.
-    pub intrinsic_mean: Option<f64>,
-    /// A full window's mean, null until 100 training episodes have finished.
-    pub return_mean100: Option<f64>,
-    pub episodes_in_window: u64,
-    pub episodes_total: u64,
-    /// The demos table's rows as the server's Stats reported them.
-    pub demo_rows: u64,
-    pub actors_alive: u32,
-    /// Frames the actors reported to the server.
-    pub server_frames: u64,
-    /// Seconds of training over all of the run's learner processes.
-    #[serde(deserialize_with = "nullable")]
-    pub wall_s: f64,
-    /// sha256 of the published safetensors bytes.
-    pub weights_sha256: String,
-    pub phase_ms: PhaseMs,
-    /// The evaluator's latest evaluation, when one has reported.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub test_return: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub test_success: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub test_policy_version: Option<u64>,
-}
-
-/// Where an update's wall time went, in milliseconds: waiting for this version's rollouts
-/// (actors stepping, transport), the PPO epochs (the BC rows' SampleDemos and the Stats
-/// call run meanwhile), the BC steps; checkpoint and publish follow.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct PhaseMs {
-    #[serde(deserialize_with = "nullable")]
-    pub rollout_wait: f64,
-    #[serde(deserialize_with = "nullable")]
-    pub ppo: f64,
-    #[serde(deserialize_with = "nullable")]
-    pub bc: f64,
-}
-
 /// One dataset a collection exported.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Collected {
@@ -144,12 +71,6 @@ pub struct Collected {
     pub return_mean100: Option<f64>,
     /// Thresholds still to export.
     pub remaining: usize,
-}
-
-/// A number that JSON wrote as `null` (serde_json writes NaN and infinities so) reads back
-/// as NaN, so a row with a diverged loss still parses.
-fn nullable<'de, D: Deserializer<'de>>(deserializer: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(deserializer)?.unwrap_or(f64::NAN))
 }
 
 /// `value` as one JSON line, keys sorted.
@@ -186,11 +107,13 @@ mod tests {
             bc_steps: 15,
             intrinsic_mean: None,
             return_mean100: None,
+            success_rate100: None,
             episodes_in_window: 12,
             episodes_total: 12,
             demo_rows: 900,
             actors_alive: 4,
             server_frames: 6144,
+            fps: 4096.0,
             wall_s: 1.5,
             weights_sha256: "ab".into(),
             phase_ms: PhaseMs {

@@ -394,11 +394,13 @@ pub async fn run(
             bc_steps: after.bc_steps,
             intrinsic_mean,
             return_mean100: server.return_mean100,
+            success_rate100: None,
             episodes_in_window: server.episodes_in_window,
             episodes_total: server.episodes_total,
             demo_rows: server.demo_rows,
             actors_alive: server.actors_alive,
             server_frames: server.frames,
+            fps: rollout_steps(&batch) as f64 / waiting_since.elapsed().as_secs_f64(),
             wall_s: run.wall_s(),
             weights_sha256: blob.sha256.clone(),
             phase_ms: PhaseMs {
