@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 use headstart_buffer_server::config::{Fill, Rank, TieBreak};
 use headstart_envs::minigrid::{ActionOrder, RngKind, SeedRange, Task};
 use headstart_envs::procgen::{DistributionMode, Game};
+use headstart_learner::Backend;
 use headstart_proto::SyncMode;
 use serde::{Deserialize, Serialize};
 
@@ -193,6 +194,10 @@ pub struct LearnerSection {
     /// BeBold intrinsic reward weight (the paper's O2Dlh collection run: 0.005).
     #[serde(default)]
     pub bebold: Option<f64>,
+    /// Which code runs the PPO and BC steps: `auto` (the default: fused for the MiniGrid
+    /// MLPs on the CPU, candle elsewhere), `candle` or `fused`.
+    #[serde(default, skip_serializing_if = "Backend::is_auto")]
+    pub backend: Backend,
 }
 
 fn default_pretrain_eval_episodes() -> usize {

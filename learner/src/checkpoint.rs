@@ -15,6 +15,7 @@ use headstart_policy::{ParamGroup, Params};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
+use crate::config::Backend;
 use crate::error::LearnerError;
 use crate::learner::{Counters, Learner, LearnerConfig};
 
@@ -31,6 +32,9 @@ struct Header {
     rng: Pcg64,
     /// Adam step count per group.
     adam_steps: Vec<(ParamGroup, u64)>,
+    /// The backend the state was trained on (resolved); a resume may use another one.
+    #[serde(default)]
+    backend: Backend,
     extra: serde_json::Value,
 }
 
@@ -95,6 +99,7 @@ impl Learner {
             counters: self.counters(),
             rng: self.rng().clone(),
             adam_steps,
+            backend: self.backend(),
             extra: extra.clone(),
         };
         let json = serde_json::to_string(&header).map_err(|e| bad(e.to_string()))?;

@@ -120,3 +120,55 @@ impl BcConfig {
         Ok(())
     }
 }
+
+/// Which code computes the PPO and BC steps (forward, loss gradients, backward, gradient
+/// clipping, Adam): the run config's `learner.backend`, recorded (as resolved) in every
+/// metrics row and checkpoint. Both compute the same updates up to float rounding; the
+/// tests hold the fused path against candle's graph.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backend {
+    /// `fused` where it applies (the MiniGrid MLPs on the CPU), `candle` elsewhere.
+    #[default]
+    Auto,
+    /// candle's tensor graph and autograd: every network, every device.
+    Candle,
+    /// `learner::fused`: the MiniGrid MLPs' steps written out on host buffers (CPU only).
+    Fused,
+}
+
+impl Backend {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Auto => "auto",
+            Backend::Candle => "candle",
+            Backend::Fused => "fused",
+        }
+    }
+
+    pub fn is_auto(&self) -> bool {
+        *self == Backend::Auto
+    }
+}
+
+impl std::fmt::Display for Backend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Backend {
+    type Err = LearnerError;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        match text {
+            "auto" => Ok(Backend::Auto),
+            "candle" => Ok(Backend::Candle),
+            "fused" => Ok(Backend::Fused),
+            other => Err(LearnerError::Config {
+                name: "backend",
+                reason: format!("{other:?}: expected auto, candle or fused"),
+            }),
+        }
+    }
+}

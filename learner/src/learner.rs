@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::adam::Adam;
 use crate::bc::{DemoSource, bc_loss};
-use crate::config::{BcConfig, PpoConfig};
+use crate::config::{Backend, BcConfig, PpoConfig};
 use crate::error::LearnerError;
 use crate::fused::{FusedMlps, PpoRowStats, PpoRows};
 use crate::gae::{GaeInput, compute_gae};
@@ -25,6 +25,9 @@ pub struct LearnerConfig {
     pub bc: BcConfig,
     /// Seeds parameter init (stream 1) and the learner's sampling RNG (stream 2).
     pub seed: u64,
+    /// Which code runs the steps ([`Backend`]); absent from older checkpoints: auto.
+    #[serde(default)]
+    pub backend: Backend,
 }
 
 impl LearnerConfig {
@@ -63,6 +66,24 @@ pub fn seeded_rng(seed: u64, stream: u128) -> Pcg64 {
     Pcg64::new(seed as u128 ^ 0xcafe_f00d_d15e_a5e5, stream)
 }
 
+/// `auto` picks the fused path where it applies (the MiniGrid MLPs on the CPU); `fused`
+/// anywhere else is refused.
+fn resolve_backend(
+    asked: Backend,
+    spec: &ModelSpec,
+    device: &Device,
+) -> Result<Backend, LearnerError> {
+    let fusable = matches!(spec, ModelSpec::MinigridMlp { .. }) && device.is_cpu();
+    match (asked, fusable) {
+        (Backend::Auto, true) | (Backend::Fused, true) => Ok(Backend::Fused),
+        (Backend::Auto, false) | (Backend::Candle, _) => Ok(Backend::Candle),
+        (Backend::Fused, false) => Err(LearnerError::Config {
+            name: "backend",
+            reason: "fused runs the MiniGrid MLPs on the CPU only (use auto or candle)".into(),
+        }),
+    }
+}
+
 pub struct Learner {
     config: LearnerConfig,
     device: Device,
@@ -73,8 +94,8 @@ pub struct Learner {
     /// Minibatch shuffles and BC row sampling.
     rng: Pcg64,
     counters: Counters,
-    /// Train through [`crate::fused`] (MiniGrid MLPs on the CPU) instead of candle's graph.
-    fused: bool,
+    /// The resolved [`Backend`]: `Fused` or `Candle`, never `Auto`.
+    backend: Backend,
 }
 
 /// The per-update state of the path a PPO update runs on.
@@ -117,7 +138,7 @@ impl Learner {
                 Adam::new(params.group(g), config.ppo.lr, config.ppo.adam_eps)?,
             ));
         }
-        let fused = matches!(config.spec, ModelSpec::MinigridMlp { .. }) && device.is_cpu();
+        let backend = resolve_backend(config.backend, &config.spec, device)?;
         Ok(Self {
             config,
             device: device.clone(),
@@ -126,14 +147,13 @@ impl Learner {
             optims,
             rng,
             counters,
-            fused,
+            backend,
         })
     }
 
-    /// Trains through candle's graph even where the fused CPU path applies (the two compute
-    /// the same updates up to float rounding; tests compare them).
-    pub fn use_candle_path(&mut self) {
-        self.fused = false;
+    /// The backend this learner runs on (`learner.backend` resolved: fused or candle).
+    pub fn backend(&self) -> Backend {
+        self.backend
     }
 
     pub fn config(&self) -> &LearnerConfig {
@@ -214,8 +234,7 @@ impl Learner {
             bootstrap_on_timeout: cfg.bootstrap_on_timeout,
         });
 
-        // MiniGrid on the CPU runs the fused path; everything else candle's graph.
-        let mut path = if self.fused {
+        let mut path = if self.backend == Backend::Fused {
             UpdatePath::Fused(Box::new(FusedMlps::load(&self.optims)?))
         } else {
             UpdatePath::Candle(self.candle_batch(rollout, &returns)?)
@@ -348,7 +367,7 @@ impl Learner {
         demos: &mut dyn DemoSource,
         steps: usize,
     ) -> Result<f64, LearnerError> {
-        let mut fused = if self.fused {
+        let mut fused = if self.backend == Backend::Fused {
             Some(FusedMlps::load(&self.optims)?)
         } else {
             None

@@ -22,7 +22,7 @@ pub mod serial;
 pub mod service;
 
 pub use bc::{BcBatch, DemoRows, DemoSource};
-pub use config::{BcConfig, PpoConfig};
+pub use config::{Backend, BcConfig, PpoConfig};
 pub use error::LearnerError;
 pub use learner::{Counters, Learner, LearnerConfig, PpoStats, seeded_rng};
 pub use rollout::Rollout;

@@ -5,6 +5,8 @@ use headstart_envs::EpisodeRecord;
 use headstart_proto::window::ReturnWindow;
 use serde::{Deserialize, Deserializer, Serialize};
 
+use crate::config::Backend;
+
 /// Adds a finished training episode to the window of the last 100 (`return_mean100`, `None`
 /// until the window is full): the same window the buffer server reports in its Stats.
 pub fn push_episode(window: &mut ReturnWindow, episode: &EpisodeRecord) {
@@ -72,6 +74,9 @@ pub struct UpdateRow {
     pub wall_s: f64,
     /// sha256 of the published safetensors bytes.
     pub weights_sha256: String,
+    /// The learner's backend (`learner.backend` resolved: fused or candle).
+    #[serde(default)]
+    pub backend: Backend,
     pub phase_ms: PhaseMs,
     /// The evaluator's latest evaluation, when one has reported.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -1,5 +1,26 @@
 //! The PPO loss on one minibatch (clipped surrogate, clipped value loss, entropy bonus),
 //! written out step by step as CleanRL's `ppo.py` does.
+//!
+//! One update (`Learner::ppo_update`) runs on one of two backends (`learner.backend`,
+//! [`crate::Backend`]): candle's graph (this file's loss, autograd, [`crate::grad`],
+//! [`crate::adam`]) or the fused CPU path for the MiniGrid MLPs (`learner::fused`, the same
+//! terms with their gradients derived by hand). Where each piece is computed:
+//!
+//! | piece | candle backend | fused backend |
+//! |---|---|---|
+//! | GAE advantages and returns | [`crate::gae::compute_gae`] (shared) | the same |
+//! | advantage normalisation, per minibatch | [`normalize_advantages`] (shared) | the same |
+//! | ratio `exp(logp_a - logp_old)`, clipped surrogate | [`ppo_loss`] | `fused/loss.rs` `policy_output_gradients` |
+//! | entropy bonus `-ent_coef * mean(H)` | [`ppo_loss`] | `policy_output_gradients` |
+//! | clipped value loss `vf_coef * 0.5 * mean(max(..))` | [`ppo_loss`] | `fused/loss.rs` `value_output_gradients` |
+//! | approx KL (k3), clip fraction | [`ppo_loss`] | `policy_output_gradients` |
+//! | backward through the MLPs | candle autograd | `fused/mlp.rs` `FusedMlp::backward` |
+//! | grad-norm clip per network | [`crate::grad::clip_grad_norm`] | `FusedMlp::clip_grad_norm` |
+//! | Adam step (eps 1e-5, no decay) | [`crate::adam::Adam::step`] | `FusedMlp::adam_step` |
+//! | BC cross-entropy and its step | `crate::bc::bc_loss`, `Learner::bc_step` | `fused/loss.rs` `bc_output_gradients`, `FusedMlps::bc_step` |
+//! | explained variance (logged) | [`explained_variance`] (shared) | the same |
+//!
+//! `learner/tests/fused.rs` holds the two backends to the same gradients and whole updates.
 
 use candle_core::{D, Tensor};
 use candle_nn::ops::log_softmax;

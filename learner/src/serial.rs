@@ -272,6 +272,7 @@ impl<E: VecEnv> SerialRun<E> {
             fps: rollout.len() as f64 / t0.elapsed().as_secs_f64(),
             wall_s: self.wall_offset + self.started.elapsed().as_secs_f64(),
             weights_sha256: self.learner.weights_sha256()?,
+            backend: self.learner.backend(),
             phase_ms: PhaseMs {
                 rollout_wait: rollout_time.as_secs_f64() * 1e3,
                 ppo: ppo_time.as_secs_f64() * 1e3,

@@ -21,6 +21,7 @@ fn learner(lr: f64) -> Learner {
             bc_batches: 5,
         },
         seed: 3,
+        backend: Default::default(),
     };
     Learner::new(config, &Device::Cpu).unwrap()
 }
@@ -174,6 +175,7 @@ fn procgen_ppo_update_and_bc_step_move_the_shared_network() {
             bc_batches: 1,
         },
         seed: 1,
+        backend: Default::default(),
     };
     let mut l = Learner::new(config, &Device::Cpu).unwrap();
     let obs_len = 64 * 64 * 3;

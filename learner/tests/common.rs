@@ -40,6 +40,7 @@ pub fn serial_config(
             },
             bc,
             seed,
+            backend: Default::default(),
         },
         steps_per_update,
         max_frames,

@@ -4,7 +4,7 @@
 mod common;
 
 use candle_core::Device;
-use headstart_learner::{BcConfig, DemoRows, Learner, LearnerConfig, PpoConfig};
+use headstart_learner::{Backend, BcConfig, DemoRows, Learner, LearnerConfig, PpoConfig};
 use headstart_policy::ModelSpec;
 
 fn learner(candle: bool) -> Learner {
@@ -17,11 +17,21 @@ fn learner(candle: bool) -> Learner {
             bc_batches: 5,
         },
         seed: 21,
+        backend: if candle {
+            Backend::Candle
+        } else {
+            Backend::Fused
+        },
     };
-    let mut l = Learner::new(config, &Device::Cpu).unwrap();
-    if candle {
-        l.use_candle_path();
-    }
+    let l = Learner::new(config, &Device::Cpu).unwrap();
+    assert_eq!(
+        l.backend(),
+        if candle {
+            Backend::Candle
+        } else {
+            Backend::Fused
+        }
+    );
     l
 }
 

@@ -11,7 +11,7 @@ use anyhow::Context;
 use candle_core::Device;
 use clap::Args;
 use headstart_learner::{
-    BcConfig, DemoRows, Learner, LearnerConfig, PpoConfig, Rollout, seeded_rng,
+    Backend, BcConfig, DemoRows, Learner, LearnerConfig, PpoConfig, Rollout, seeded_rng,
 };
 use headstart_policy::{ModelSpec, Network, Params};
 use rand::Rng;
@@ -112,11 +112,13 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
         ppo: PpoConfig::minigrid(),
         bc: BcConfig::default(),
         seed: 0,
+        backend: if args.candle_path {
+            Backend::Candle
+        } else {
+            Backend::Auto
+        },
     };
     let mut learner = Learner::new(config, &device)?;
-    if args.candle_path {
-        learner.use_candle_path();
-    }
 
     let rollout = synthetic_rollout(&mut rng, 2048);
     let ppo = time(2, args.ppo_iters, || {

@@ -13,7 +13,7 @@ use clap::Args;
 use headstart_envs::minigrid::Task;
 use headstart_envs::procgen::Game;
 use headstart_learner::service::{self, Hooks, LearnerEvent, ServiceConfig, ServiceError};
-use headstart_learner::{BcConfig, LearnerConfig, PpoConfig};
+use headstart_learner::{Backend, BcConfig, LearnerConfig, PpoConfig};
 use headstart_policy::ModelSpec;
 use tokio_util::sync::CancellationToken;
 
@@ -60,6 +60,10 @@ pub struct LearnerArgs {
     /// Override the preset's discount (Table A: MiniGrid 0.99, Procgen 0.999).
     #[arg(long)]
     pub gamma: Option<f64>,
+    /// Which code runs the PPO and BC steps: auto (fused for the MiniGrid MLPs on the CPU,
+    /// candle elsewhere), candle, or fused.
+    #[arg(long, default_value = "auto", value_name = "auto|candle|fused")]
+    pub backend: Backend,
     /// How long one NextRollout waits for missing actors before taking what is there.
     #[arg(long, default_value_t = 30_000)]
     pub rollout_timeout_ms: u32,
@@ -162,6 +166,7 @@ fn learner_config(args: &LearnerArgs) -> anyhow::Result<LearnerConfig> {
             bc_batches: args.bc_batches,
         },
         seed: args.seed,
+        backend: args.backend,
     };
     config.validate().map_err(|e| bad_input(e.to_string()))?;
     Ok(config)

@@ -29,7 +29,7 @@ use headstart_learner::checkpoint::write_atomic;
 use headstart_learner::metrics::UpdateRow;
 use headstart_learner::serial::{SerialConfig, SerialRun};
 use headstart_learner::service::LearnerEvent;
-use headstart_learner::{BcBatch, BcConfig, LearnerConfig, LearnerError, PpoConfig};
+use headstart_learner::{Backend, BcBatch, BcConfig, LearnerConfig, LearnerError, PpoConfig};
 use headstart_policy::ModelSpec;
 use headstart_proto::dataset::DatasetReader;
 use headstart_proto::v1::{Episode, EpisodeSource};
@@ -88,6 +88,10 @@ pub struct TrainArgs {
     /// Adam learning rate (PPO and BC); default Table A: MiniGrid 1e-4, Procgen 5e-4.
     #[arg(long)]
     pub lr: Option<f64>,
+    /// --serial: which code runs the PPO and BC steps (auto, candle, fused; service mode:
+    /// learner.backend).
+    #[arg(long, default_value = "auto", value_name = "auto|candle|fused")]
+    pub backend: Backend,
     /// Envs stepped in lock-step.
     #[arg(long, default_value_t = 16)]
     pub envs: usize,
@@ -211,6 +215,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             ppo,
             bc,
             seed: args.seed,
+            backend: args.backend,
         },
         steps_per_update: args.steps_per_update,
         max_frames: args.max_frames,

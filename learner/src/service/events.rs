@@ -116,6 +116,7 @@ mod tests {
             fps: 4096.0,
             wall_s: 1.5,
             weights_sha256: "ab".into(),
+            backend: crate::Backend::Fused,
             phase_ms: PhaseMs {
                 rollout_wait: 1.0,
                 ppo: 2.0,

@@ -403,6 +403,7 @@ pub async fn run(
             fps: rollout_steps(&batch) as f64 / waiting_since.elapsed().as_secs_f64(),
             wall_s: run.wall_s(),
             weights_sha256: blob.sha256.clone(),
+            backend: learner.backend(),
             phase_ms: PhaseMs {
                 rollout_wait: rollout_wait.as_secs_f64() * 1e3,
                 ppo: ppo_time.as_secs_f64() * 1e3,

@@ -100,6 +100,10 @@ pub fn learner_args(config: &RunConfig, grpc: &str) -> Vec<String> {
         learner.bc_batch_size.to_string(),
     ];
     for (flag, value) in [
+        (
+            "--backend",
+            (!learner.backend.is_auto()).then(|| learner.backend.to_string()),
+        ),
         ("--lr", learner.lr.map(|v| v.to_string())),
         ("--epochs", learner.epochs.map(|v| v.to_string())),
         ("--minibatches", learner.minibatches.map(|v| v.to_string())),
@@ -374,6 +378,7 @@ mod tests {
                 "{at}"
             );
             assert_eq!(service.learner.seed, learner.seed, "{at}");
+            assert_eq!(service.learner.backend, learner.backend, "{at}");
             assert_eq!(
                 (
                     service.steps_per_update,
