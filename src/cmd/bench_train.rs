@@ -13,17 +13,18 @@
 //! JSON object with every row and the ratios. fps is measured over the online phase (first
 //! to last update row), so start-up and BC pre-training do not count; `e2e_fps` includes them.
 
-use std::io::BufRead;
+mod runs;
+mod stats;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
 use serde_json::{Value, json};
 
 use super::bad_input;
-use super::plot::{self, XAxis};
+use runs::{finish_pair, run_ours, run_torch};
+use stats::{load_average, summarize};
 
 /// The PPO-only MN12S10 config (the paper's 1-env config; the bench overrides the actors).
 const PPO_MN12S10: &str = include_str!("../../configs/ppo-mn12s10.toml");
@@ -76,12 +77,6 @@ pub struct TrainBenchArgs {
     pub rounds: usize,
 }
 
-/// One measured run, as printed in `rows`.
-struct RunRow {
-    row: Value,
-    run_dir: PathBuf,
-}
-
 pub fn bench(args: TrainBenchArgs) -> anyhow::Result<()> {
     check(&args)?;
     let load_before = load_average();
@@ -125,54 +120,6 @@ pub fn bench(args: TrainBenchArgs) -> anyhow::Result<()> {
     });
     println!("{out}");
     Ok(())
-}
-
-/// Per pair (in first-seen order): every round's fps of both sides, their medians, and the
-/// ratio of the medians.
-fn summarize(ratios: &[Value]) -> Value {
-    let mut names: Vec<&str> = Vec::new();
-    for r in ratios {
-        let name = r["name"].as_str().unwrap_or_default();
-        if !names.contains(&name) {
-            names.push(name);
-        }
-    }
-    let median = |mut xs: Vec<f64>| -> Option<f64> {
-        xs.sort_by(f64::total_cmp);
-        let n = xs.len();
-        match n {
-            0 => None,
-            _ if n % 2 == 1 => Some(xs[n / 2]),
-            _ => Some((xs[n / 2 - 1] + xs[n / 2]) / 2.0),
-        }
-    };
-    let summary: Vec<Value> = names
-        .into_iter()
-        .map(|name| {
-            let pick = |key: &str| -> Vec<f64> {
-                ratios
-                    .iter()
-                    .filter(|r| r["name"] == name)
-                    .filter_map(|r| r[key].as_f64())
-                    .collect()
-            };
-            let (ours, torch) = (pick("fps"), pick("torch_fps"));
-            let (ours_median, torch_median) = (median(ours.clone()), median(torch.clone()));
-            let ratio = match (ours_median, torch_median) {
-                (Some(a), Some(b)) if b > 0.0 => Some(a / b),
-                _ => None,
-            };
-            json!({
-                "name": name,
-                "fps": ours,
-                "torch_fps": torch,
-                "fps_median": ours_median,
-                "torch_fps_median": torch_median,
-                "fps_ratio_of_medians": ratio,
-            })
-        })
-        .collect();
-    Value::Array(summary)
 }
 
 /// One round: the default job and its torch counterpart, then torch MN12S10 and ours with
@@ -315,228 +262,4 @@ fn check(args: &TrainBenchArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
-}
-
-/// `headstart train [config] overrides --target-return <never>` in its own run folder.
-fn run_ours(
-    exe: &Path,
-    args: &TrainBenchArgs,
-    name: &str,
-    config: Option<&Path>,
-    overrides: &[String],
-    labels: Value,
-) -> anyhow::Result<RunRow> {
-    let run_dir = args.out.join(name);
-    let mut command = Command::new(exe);
-    command.arg("train");
-    if let Some(config) = config {
-        command.arg(config);
-    }
-    // A target above any return: the run goes on to total_frames; the crossing of
-    // --target-return is read from metrics.jsonl.
-    command
-        .args(overrides)
-        .args(["--target-return", "1e9", "--run-dir"])
-        .arg(&run_dir);
-    let (output, command_s) = run_logged(command, args, name, "`headstart train`")?;
-    let stopped = last_json_line(&output.stdout, "event", "stopped")
-        .with_context(|| format!("{name}: `headstart train` printed no `stopped` line"))?;
-    let series = read_series(&run_dir.join("metrics.jsonl"))?;
-    let mut row = measure(&series, args.target_return);
-    merge(&mut row, labels);
-    merge(
-        &mut row,
-        json!({
-            "impl": "headstart",
-            "command_s": command_s,
-            "stopped": stopped["reason"],
-            "run_dir": run_dir.display().to_string(),
-        }),
-    );
-    Ok(RunRow { row, run_dir })
-}
-
-/// Runs one benchmark process to completion, its stderr in `--out/<name>.stderr.log`;
-/// returns its output and wall time in seconds, or an error naming `what` and the log.
-fn run_logged(
-    mut command: Command,
-    args: &TrainBenchArgs,
-    name: &str,
-    what: &str,
-) -> anyhow::Result<(std::process::Output, f64)> {
-    eprintln!("[bench train] {name}: {command:?}");
-    let log = args.out.join(format!("{name}.stderr.log"));
-    let stderr_log =
-        std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-    let started = Instant::now();
-    let output = command
-        .stdin(Stdio::null())
-        .stderr(stderr_log)
-        .output()
-        .with_context(|| format!("running {:?}", command.get_program()))?;
-    let command_s = started.elapsed().as_secs_f64();
-    if !output.status.success() {
-        anyhow::bail!(
-            "{name}: {what} failed ({}); see {}",
-            output.status,
-            log.display()
-        );
-    }
-    Ok((output, command_s))
-}
-
-/// `python benches/train_torch.py --task T --frames N ...`, torch on one thread.
-fn run_torch(
-    args: &TrainBenchArgs,
-    name: &str,
-    task: &str,
-    mode: &str,
-    extra: &[String],
-) -> anyhow::Result<RunRow> {
-    let run_dir = args.out.join(name);
-    let mut command = Command::new(&args.torch_python);
-    command
-        .arg(&args.torch_script)
-        .args(["--task", task, "--frames"])
-        .arg(args.torch_frames.to_string())
-        .args(["--threads", "1", "--run-dir"])
-        .arg(&run_dir)
-        .args(extra)
-        .env("OMP_NUM_THREADS", "1")
-        .env("MKL_NUM_THREADS", "1");
-    let what = args.torch_script.display().to_string();
-    let (output, command_s) = run_logged(command, args, name, &what)?;
-    let summary = last_json_line(&output.stdout, "bench", "train")
-        .with_context(|| format!("{name}: the torch loop printed no summary line"))?;
-    let series = read_series(&run_dir.join("metrics.jsonl"))?;
-    let mut row = measure(&series, args.target_return);
-    merge(
-        &mut row,
-        json!({
-            "impl": "torch",
-            "framework": summary["framework"],
-            "task": task,
-            "mode": mode,
-            "actors": 1,
-            "envs": 1,
-            "command_s": command_s,
-            "phase_s": summary["phase_s"],
-            "run_dir": run_dir.display().to_string(),
-        }),
-    );
-    Ok(RunRow { row, run_dir })
-}
-
-/// Appends our row and the fps ratio against `torch` (whose row is already listed), and
-/// draws the pair's return-vs-frames and return-vs-wall-clock charts.
-#[allow(clippy::too_many_arguments)]
-fn finish_pair(
-    args: &TrainBenchArgs,
-    name: &str,
-    file_stem: &str,
-    ours: RunRow,
-    torch: Option<&RunRow>,
-    rows: &mut Vec<Value>,
-    ratios: &mut Vec<Value>,
-    curves: &mut Vec<String>,
-) -> anyhow::Result<()> {
-    let mut series = vec![plot::Series::read(&ours.run_dir, "headstart")?];
-    ratios.push(ratio(
-        name,
-        &ours.row["fps"],
-        torch.map_or(&Value::Null, |t| &t.row["fps"]),
-    ));
-    rows.push(ours.row);
-    if let Some(torch) = torch {
-        series.push(plot::Series::read(&torch.run_dir, "torch loop (1 env)")?);
-    }
-    for axis in [XAxis::Frames, XAxis::Wall] {
-        let path = args
-            .out
-            .join(format!("curves-{file_stem}-{}.png", axis.name()));
-        plot::write_chart(&series, axis, name, &path)?;
-        curves.push(path.display().to_string());
-    }
-    Ok(())
-}
-
-fn ratio(name: &str, ours: &Value, torch: &Value) -> Value {
-    let ratio = match (ours.as_f64(), torch.as_f64()) {
-        (Some(a), Some(b)) if b > 0.0 => Some(a / b),
-        _ => None,
-    };
-    json!({"name": name, "fps": ours, "torch_fps": torch, "fps_ratio": ratio})
-}
-
-/// (frames, wall_s, return_mean100) of every metrics row.
-fn read_series(path: &Path) -> anyhow::Result<Vec<(f64, f64, Option<f64>)>> {
-    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    let mut out = Vec::new();
-    for line in std::io::BufReader::new(file).lines() {
-        let line = line?;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let row: Value =
-            serde_json::from_str(&line).with_context(|| format!("parsing {}", path.display()))?;
-        if let (Some(frames), Some(wall)) = (row["frames"].as_f64(), row["wall_s"].as_f64()) {
-            out.push((frames, wall, row["return_mean100"].as_f64()));
-        }
-    }
-    if out.is_empty() {
-        anyhow::bail!("{}: no update rows", path.display());
-    }
-    Ok(out)
-}
-
-/// Throughput and sample efficiency of one run from its metrics rows.
-fn measure(series: &[(f64, f64, Option<f64>)], target: f64) -> Value {
-    let first = series[0];
-    let last = series[series.len() - 1];
-    // Online fps: frames after the first update over the time after it, so that process
-    // start-up, demo submission and BC pre-training are not counted.
-    let fps =
-        (series.len() > 1 && last.1 > first.1).then(|| (last.0 - first.0) / (last.1 - first.1));
-    let reached = series
-        .iter()
-        .find(|(_, _, r)| r.is_some_and(|r| r >= target));
-    json!({
-        "frames": last.0,
-        "updates": series.len(),
-        "wall_s": last.1,
-        "fps": fps,
-        "e2e_fps": last.0 / last.1.max(1e-9),
-        "return_mean100": last.2,
-        "target_return": target,
-        "time_to_target_s": reached.map(|p| p.1),
-        "frames_to_target": reached.map(|p| p.0),
-    })
-}
-
-fn merge(into: &mut Value, from: Value) {
-    if let (Value::Object(into), Value::Object(from)) = (into, from) {
-        into.extend(from);
-    }
-}
-
-/// The last stdout line that is a JSON object with `key == value`.
-fn last_json_line(stdout: &[u8], key: &str, value: &str) -> Option<Value> {
-    String::from_utf8_lossy(stdout)
-        .lines()
-        .rev()
-        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-        .find(|v| v[key] == value)
-}
-
-/// The 1, 5 and 15 minute load averages (Linux), to print next to the numbers.
-fn load_average() -> Value {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()
-        .map(|text| {
-            text.split_whitespace()
-                .take(3)
-                .filter_map(|v| v.parse::<f64>().ok())
-                .collect::<Vec<_>>()
-        })
-        .map_or(Value::Null, |v| json!(v))
 }
