@@ -211,7 +211,7 @@ fn a_serial_run_that_pretrains_writes_the_bc_only_row_first_and_keeps_it_on_resu
     assert_eq!(rows.len(), 2, "{rows:?}");
     let row = &rows[0];
     assert_eq!(row["event"], "pretrain_eval", "{row}");
-    assert_eq!(row["updates"], 0, "{row}");
+    assert_eq!(row["update"], 0, "{row}");
     assert_eq!(row["pretrain_steps"], 20, "{row}");
     assert_eq!(row["pretrain_eval_episodes"], 8, "{row}");
     assert_eq!(row["pretrain_eval_levels"], serde_json::json!([0, 10000]));

@@ -1,9 +1,8 @@
 //! `headstart eval RUN_DIR|FILE`: plays a trained policy on a level range and prints its
 //! mean and spread of return, success rate, mean episode length and per-level results.
 //!
-//! What it reads: a run folder of `headstart train` (service mode:
-//! `checkpoints/latest.safetensors`; `--serial`: `checkpoint.safetensors`), a checkpoint file
-//! of either kind, or published weights (`headstart_policy::encode_weights`). A run folder's
+//! What it reads: a run folder of `headstart train` (`checkpoints/latest.safetensors`, in
+//! service mode and `--serial` alike), a checkpoint file of either mode, or published weights (`headstart_policy::encode_weights`). A run folder's
 //! `config.toml` (a service run's resolved config; also found for a checkpoint inside a run's
 //! `checkpoints/` folder) gives the defaults of `--task`, `--rng`, `--action-order`,
 //! `--max-steps`, `--distribution-mode` and `--levels` (its `env.train_levels`).

@@ -60,13 +60,12 @@ impl PretrainEval {
     }
 
     /// The `pretrain_eval` metrics row of the policy `policy` after `pretrain_steps` BC
-    /// steps. It carries `update`/`updates` 0 and `frames` 0 (so a resume's truncation
+    /// steps. It carries `update` 0 and `frames` 0 (so a resume's truncation
     /// keeps it) and no `return_mean100` or `wall_s` (so curves and fps skip it).
     pub fn row(&self, policy: &Policy, pretrain_steps: usize) -> anyhow::Result<Value> {
         let mut row = json!({
             "event": "pretrain_eval",
             "update": 0,
-            "updates": 0,
             "frames": 0,
             "pretrain_steps": pretrain_steps,
             "policy_version": policy.version(),

@@ -22,18 +22,13 @@ pub(super) struct Source {
 pub(super) fn locate(source: &Path) -> anyhow::Result<Source> {
     let shown = source.display();
     if source.is_dir() {
-        let service = source.join("checkpoints").join("latest.safetensors");
-        let serial = source.join("checkpoint.safetensors");
-        let file = if service.is_file() {
-            service
-        } else if serial.is_file() {
-            serial
-        } else {
+        let file = source.join("checkpoints").join("latest.safetensors");
+        if !file.is_file() {
             return Err(bad_input(format!(
-                "{shown}: a run folder holds checkpoints/latest.safetensors (service) or \
-                 checkpoint.safetensors (--serial); found neither"
+                "{shown}: a run folder holds checkpoints/latest.safetensors (either mode); \
+                 found none"
             )));
-        };
+        }
         return Ok(Source {
             file,
             config: read_config(&source.join("config.toml"))?,
