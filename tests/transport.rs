@@ -18,13 +18,11 @@ enum Kind {
     Shm,
 }
 
-/// A fresh address per test: a free loopback port, or a unique shm channel name.
+/// A fresh address per test: any loopback port (the subscriber reports the one it bound),
+/// or a unique shm channel name.
 fn address(kind: Kind, test: &str) -> String {
     match kind {
-        Kind::Grpc => {
-            let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-            format!("grpc://{}", listener.local_addr().unwrap())
-        }
+        Kind::Grpc => "grpc://127.0.0.1:0".to_owned(),
         Kind::Shm => format!("shm://t-{test}-{}", std::process::id()),
     }
 }
