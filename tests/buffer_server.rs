@@ -519,3 +519,56 @@ fn weights_reach_a_local_actor_over_shm() {
         }
     });
 }
+
+/// The token read from a file (not argv, which `ps` shows), on the server and on a client:
+/// a submit without it or with another file's is refused and the table stays empty; with
+/// it, the dataset goes in; an empty token file is bad input.
+#[test]
+fn a_token_read_from_a_file_guards_every_write() {
+    let dir = scratch("token-file");
+    let token = dir.join("token");
+    let other = dir.join("other");
+    let empty = dir.join("empty");
+    std::fs::write(&token, "s3cret\n").unwrap();
+    std::fs::write(&other, "s3cre\n").unwrap();
+    std::fs::write(&empty, "\n").unwrap();
+    let server = Server::start(
+        &dir.join("data"),
+        &["--token-file", token.to_str().unwrap()],
+    );
+    let dataset = workspace().join("data/O1Dlhb_bot.safetensors");
+    let grpc = server.grpc();
+    let submit = |extra: &[&str]| {
+        let mut args = vec![
+            "demos",
+            "submit",
+            dataset.to_str().unwrap(),
+            "--server",
+            &grpc,
+        ];
+        args.extend_from_slice(extra);
+        headstart(&args)
+    };
+    for extra in [&[][..], &["--token-file", other.to_str().unwrap()]] {
+        let refused = submit(extra);
+        let stderr = String::from_utf8_lossy(&refused.stderr);
+        assert!(!refused.status.success(), "{extra:?}: {stderr}");
+        assert!(stderr.contains("token"), "{extra:?}: {stderr}");
+        assert_eq!(server_stats(&server)["episodes"], 0, "{extra:?}");
+    }
+    let accepted = submit(&["--token-file", token.to_str().unwrap()]);
+    assert!(accepted.status.success(), "{accepted:?}");
+    assert_eq!(server_stats(&server)["episodes"], 64);
+    let bad = headstart(&[
+        "buffer-server",
+        "--listen",
+        "127.0.0.1:0",
+        "--data-dir",
+        dir.join("data2").to_str().unwrap(),
+        "--token-file",
+        empty.to_str().unwrap(),
+    ]);
+    assert_eq!(bad.status.code(), Some(2), "{bad:?}");
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("holds no token"));
+    server.stop();
+}

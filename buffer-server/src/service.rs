@@ -205,6 +205,7 @@ impl BufferServer for BufferService {
         &self,
         request: Request<NextRolloutRequest>,
     ) -> Result<Response<RolloutBatch>, Status> {
+        auth::require(&request)?;
         let request = request.into_inner();
         if request.steps == 0 {
             return Err(Status::invalid_argument("steps: must be at least 1"));
@@ -257,6 +258,7 @@ impl BufferServer for BufferService {
         &self,
         request: Request<SampleDemosRequest>,
     ) -> Result<Response<DemoBatch>, Status> {
+        auth::require(&request)?;
         let request = request.into_inner();
         if request.batch_size == 0 || request.batch_size > MAX_SAMPLE_BATCH {
             return Err(Status::invalid_argument(format!(
@@ -329,6 +331,7 @@ impl BufferServer for BufferService {
         &self,
         request: Request<WatchWeightsRequest>,
     ) -> Result<Response<Self::WatchWeightsStream>, Status> {
+        auth::require(&request)?;
         let request = request.into_inner();
         let after = request.after_version;
         let mut latest = self.shared.weights.subscribe();
@@ -431,6 +434,7 @@ impl BufferServer for BufferService {
         &self,
         request: Request<ExportDemosRequest>,
     ) -> Result<Response<Self::ExportDemosStream>, Status> {
+        auth::require(&request)?;
         let request = request.into_inner();
         let max = match request.max_episodes {
             0 => usize::MAX,
@@ -451,6 +455,7 @@ impl BufferServer for BufferService {
         &self,
         request: Request<Heartbeat>,
     ) -> Result<Response<HeartbeatAck>, Status> {
+        auth::require(&request)?;
         let beat = request.into_inner();
         self.shared.actors.lock().expect("actors lock").beat(
             beat.actor_id,

@@ -207,45 +207,196 @@ fn after_config() -> headstart_buffer_server::config::DemosConfig {
     }
 }
 
+/// Every RPC but Stats, called on a server with a token, with the given `authorization`
+/// (None: no header): the status code of each.
+async fn codes_of_every_guarded_call(
+    client: &mut BufferServerClient<Channel>,
+    authorization: Option<&str>,
+) -> Vec<(&'static str, Code)> {
+    use headstart_proto::v1::{
+        EvaluationReport, ExportDemosRequest, Heartbeat, NextRolloutRequest, SnapshotRequest,
+        WatchWeightsRequest, WeightsChunk,
+    };
+    fn with<T>(message: T, authorization: Option<&str>) -> tonic::Request<T> {
+        let mut request = tonic::Request::new(message);
+        if let Some(value) = authorization {
+            request
+                .metadata_mut()
+                .insert("authorization", value.parse().unwrap());
+        }
+        request
+    }
+    fn code<T>(result: Result<T, tonic::Status>) -> Code {
+        match result {
+            Ok(_) => Code::Ok,
+            Err(status) => status.code(),
+        }
+    }
+    let a = authorization;
+    let batch = EpisodeBatch {
+        episodes: vec![episode(0, &[1], 1.0)],
+    };
+    let chunk = WeightsChunk {
+        version: 1,
+        total_len: 1,
+        data: vec![0u8].into(),
+        ..Default::default()
+    };
+    vec![
+        (
+            "SubmitEpisodes",
+            code(client.submit_episodes(with(batch, a)).await),
+        ),
+        (
+            "SubmitRollouts",
+            code(
+                client
+                    .submit_rollouts(with(RolloutChunk::default(), a))
+                    .await,
+            ),
+        ),
+        (
+            "NextRollout",
+            code(
+                client
+                    .next_rollout(with(
+                        NextRolloutRequest {
+                            version: 0,
+                            steps: 1,
+                            timeout_ms: 1,
+                        },
+                        a,
+                    ))
+                    .await,
+            ),
+        ),
+        (
+            "SubmitDemos",
+            code(
+                client
+                    .submit_demos(with(tokio_stream::iter(vec![episode(0, &[1], 1.0)]), a))
+                    .await,
+            ),
+        ),
+        (
+            "SampleDemos",
+            code(
+                client
+                    .sample_demos(with(
+                        SampleDemosRequest {
+                            batch_size: 1,
+                            ..Default::default()
+                        },
+                        a,
+                    ))
+                    .await,
+            ),
+        ),
+        (
+            "PublishWeights",
+            code(
+                client
+                    .publish_weights(with(tokio_stream::iter(vec![chunk]), a))
+                    .await,
+            ),
+        ),
+        (
+            "WatchWeights",
+            code(
+                client
+                    .watch_weights(with(WatchWeightsRequest::default(), a))
+                    .await,
+            ),
+        ),
+        (
+            "Snapshot",
+            code(client.snapshot(with(SnapshotRequest::default(), a)).await),
+        ),
+        (
+            "ExportDemos",
+            code(
+                client
+                    .export_demos(with(ExportDemosRequest::default(), a))
+                    .await,
+            ),
+        ),
+        (
+            "Heartbeat",
+            code(
+                client
+                    .heartbeat(with(
+                        Heartbeat {
+                            actor_id: 7,
+                            frames: 100,
+                            ..Default::default()
+                        },
+                        a,
+                    ))
+                    .await,
+            ),
+        ),
+        (
+            "ReportEvaluation",
+            code(
+                client
+                    .report_evaluation(with(EvaluationReport::default(), a))
+                    .await,
+            ),
+        ),
+    ]
+}
+
+/// With a token, every RPC but Stats is UNAUTHENTICATED without it or with a wrong one
+/// (compared in constant time) and changes nothing; with it, the calls go through.
 #[tokio::test]
-async fn write_rpcs_need_the_token_reads_do_not() {
+async fn every_call_but_stats_needs_the_token() {
     let dir = tempfile::tempdir().unwrap();
     let config = ServerConfig {
         auth_token: Some("s3cret".into()),
         ..ServerConfig::default()
     };
     let mut server = start(dir.path(), config).await;
-    let status = server
-        .client
-        .submit_episodes(EpisodeBatch {
-            episodes: vec![episode(0, &[1], 1.0)],
-        })
-        .await
-        .unwrap_err();
-    assert_eq!(status.code(), Code::Unauthenticated);
-    let mut request = tonic::Request::new(EpisodeBatch {
-        episodes: vec![episode(0, &[1], 1.0)],
-    });
-    request
-        .metadata_mut()
-        .insert("authorization", "Bearer wrong".parse().unwrap());
+    let state = |s: &StatsReply| {
+        (
+            s.demo_episodes,
+            s.demo_rows,
+            s.weights_version,
+            s.weights_served,
+            s.actors_alive,
+            s.frames,
+            s.rollout_chunks_queued,
+        )
+    };
+    let before = state(&stats(&mut server.client).await);
+    for authorization in [
+        None,
+        Some("Bearer wrong"),
+        Some("Bearer s3cre"),
+        Some("s3cret"),
+    ] {
+        let codes = codes_of_every_guarded_call(&mut server.client, authorization).await;
+        assert_eq!(codes.len(), 11, "every RPC of the service but Stats");
+        for (rpc, code) in codes {
+            assert_eq!(code, Code::Unauthenticated, "{rpc} with {authorization:?}");
+        }
+        assert_eq!(
+            state(&stats(&mut server.client).await),
+            before,
+            "{authorization:?}"
+        );
+    }
+    // With the token the same calls pass the check: the writes change the state, and
+    // whatever fails now fails for another reason than the token.
+    let codes = codes_of_every_guarded_call(&mut server.client, Some("Bearer s3cret")).await;
+    for (rpc, code) in &codes {
+        assert_ne!(*code, Code::Unauthenticated, "{rpc} with the token");
+    }
+    let after = stats(&mut server.client).await;
     assert_eq!(
-        server
-            .client
-            .submit_episodes(request)
-            .await
-            .unwrap_err()
-            .code(),
-        Code::Unauthenticated
+        after.demo_episodes, 2,
+        "SubmitEpisodes and SubmitDemos went through"
     );
-    let mut request = tonic::Request::new(EpisodeBatch {
-        episodes: vec![episode(0, &[1], 1.0)],
-    });
-    request
-        .metadata_mut()
-        .insert("authorization", "Bearer s3cret".parse().unwrap());
-    server.client.submit_episodes(request).await.unwrap();
-    assert_eq!(stats(&mut server.client).await.demo_episodes, 1);
+    assert_eq!(after.actors_alive, 1, "the heartbeat went through");
     server.stop().await;
 }
 

@@ -87,9 +87,9 @@ pub struct ActorArgs {
     /// heartbeats acknowledge them, weights and control stay on gRPC. Default: all gRPC.
     #[arg(long, value_name = "NAME")]
     pub shm: Option<String>,
-    /// Bearer token for the server's write calls.
-    #[arg(long, env = "HEADSTART_TOKEN", hide_env_values = true)]
-    pub token: Option<String>,
+    /// The server's bearer token, when it has one.
+    #[command(flatten)]
+    pub token: crate::cmd::TokenArgs,
 }
 
 pub(crate) fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
@@ -101,7 +101,7 @@ pub(crate) fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
         args.seed,
     );
     config.first_slot = args.first_slot;
-    config.token = args.token.clone();
+    config.token = args.token.resolve()?;
     config.shm = args.shm.clone();
     config.train_levels = super::parse_levels("--train-levels", &args.train_levels)?;
     config.rng = args

@@ -34,9 +34,9 @@ pub struct BufferServerArgs {
     /// Serve Prometheus metrics on this address (`/metrics`).
     #[arg(long)]
     pub metrics: Option<SocketAddr>,
-    /// Bearer token required on write RPCs (overrides `auth_token` of the config).
-    #[arg(long, env = "HEADSTART_TOKEN", hide_env_values = true)]
-    pub token: Option<String>,
+    /// The token every call but Stats needs (overrides `auth_token` of the config).
+    #[command(flatten)]
+    pub token: crate::cmd::TokenArgs,
 }
 
 pub fn run(args: BufferServerArgs) -> anyhow::Result<()> {
@@ -44,8 +44,8 @@ pub fn run(args: BufferServerArgs) -> anyhow::Result<()> {
         Some(path) => ServerConfig::load(path).map_err(|e| bad_input(e.to_string()))?,
         None => ServerConfig::default(),
     };
-    if args.token.is_some() {
-        config.auth_token = args.token.clone();
+    if let Some(token) = args.token.resolve()? {
+        config.auth_token = Some(token);
     }
     let listen = args.listen.strip_prefix("grpc://").unwrap_or(&args.listen);
     let listen: SocketAddr = listen

@@ -74,9 +74,9 @@ pub struct LearnerArgs {
     /// Start over even if `--run-dir` holds a checkpoint (it and `metrics.jsonl` are replaced).
     #[arg(long)]
     pub fresh: bool,
-    /// Bearer token for the server's write calls.
-    #[arg(long, env = "HEADSTART_TOKEN", hide_env_values = true)]
-    pub token: Option<String>,
+    /// The server's bearer token, when it has one.
+    #[command(flatten)]
+    pub token: crate::cmd::TokenArgs,
     /// After pre-training: episodes of the BC-only evaluation on each of --train-levels and
     /// --test-levels, sampled actions (0: none); printed and written to metrics.jsonl as
     /// the `pretrain_eval` row, before the first update's.
@@ -191,7 +191,7 @@ pub(crate) fn service(args: LearnerArgs) -> anyhow::Result<(ServiceConfig, Hooks
     };
     let config = ServiceConfig {
         server: args.server,
-        token: args.token,
+        token: args.token.resolve()?,
         learner,
         steps_per_update: args.steps_per_update,
         updates: args.updates,

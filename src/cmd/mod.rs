@@ -39,6 +39,38 @@ pub fn bad_input(message: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(BadInput(message.into()))
 }
 
+/// The bearer token of a role or client: from `--token-file` (its first line), from the
+/// `HEADSTART_TOKEN` environment variable, or from `--token` (which `ps` shows to every
+/// user of the host: prefer the other two).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct TokenArgs {
+    /// Bearer token (also `HEADSTART_TOKEN`; argv is visible in `ps`: prefer the variable
+    /// or --token-file).
+    #[arg(long, env = "HEADSTART_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// Read the bearer token from this file (its first line; a Docker or Kubernetes secret).
+    #[arg(long, value_name = "FILE", conflicts_with = "token")]
+    pub token_file: Option<std::path::PathBuf>,
+}
+
+impl TokenArgs {
+    /// The token, if one is given; an unreadable or empty file is bad input.
+    pub fn resolve(&self) -> anyhow::Result<Option<String>> {
+        let Some(path) = &self.token_file else {
+            return Ok(self.token.clone().filter(|t| !t.is_empty()));
+        };
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| bad_input(format!("--token-file {}: {e}", path.display())))?;
+        match text.lines().next().map(str::trim) {
+            Some(token) if !token.is_empty() => Ok(Some(token.to_owned())),
+            _ => Err(bad_input(format!(
+                "--token-file {}: the file holds no token",
+                path.display()
+            ))),
+        }
+    }
+}
+
 /// `A..B` (half-open, like the paper's seed range 0..10000): seeds A to B-1; bad input
 /// naming `flag` unless A < B. Every subcommand's level flags parse here.
 pub fn parse_levels(flag: &str, text: &str) -> anyhow::Result<SeedRange> {

@@ -26,9 +26,9 @@ pub struct SubmitArgs {
     /// runs, Appendix B: 1 to 20 levels; the first trajectory of each level in file order).
     #[arg(long, value_name = "N")]
     pub trajectories: Option<usize>,
-    /// Bearer token for the server's write RPCs.
-    #[arg(long, env = "HEADSTART_TOKEN", hide_env_values = true)]
-    pub token: Option<String>,
+    /// The server's bearer token, when it has one.
+    #[command(flatten)]
+    pub token: crate::cmd::TokenArgs,
 }
 
 pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
@@ -48,7 +48,7 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     };
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async {
-        let mut client = client::connect(&args.server, args.token.as_deref())
+        let mut client = client::connect(&args.server, args.token.resolve()?.as_deref())
             .await
             .map_err(|e| match e {
                 client::ClientError::Connect { .. } => anyhow::Error::new(e),
