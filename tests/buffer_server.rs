@@ -205,7 +205,19 @@ fn python_client_submits_a_bot_dataset_and_stats_survive_kill_9() {
     assert_eq!(server_stats(&server), before);
 }
 
+/// A MiniGrid-shaped episode whose views vary with the level and step but are all cells
+/// the encoding can produce (the server checks every byte).
 fn demo(level: u64, steps: usize) -> Episode {
+    const CELLS: [[u8; 3]; 8] = [
+        [0, 0, 0],
+        [1, 0, 0],
+        [2, 5, 0],
+        [4, 3, 2],
+        [4, 1, 0],
+        [5, 2, 0],
+        [7, 4, 0],
+        [8, 1, 0],
+    ];
     let mut rewards = vec![0.0; steps];
     rewards[steps - 1] = 0.5;
     Episode {
@@ -215,8 +227,8 @@ fn demo(level: u64, steps: usize) -> Episode {
             shape: vec![7, 7, 3],
             dtype: ObsDtype::U8 as i32,
         }),
-        observations: (0..steps * 147)
-            .map(|i| ((i as u64 * 31 + level) % 11) as u8)
+        observations: (0..steps * 49)
+            .flat_map(|cell| CELLS[((cell as u64 * 31 + level) % 8) as usize])
             .collect::<Vec<u8>>()
             .into(),
         actions: vec![2; steps].into(),

@@ -20,6 +20,12 @@ impl Schema {
     pub fn obs_len(&self) -> usize {
         self.obs_shape.iter().map(|&d| d as usize).product()
     }
+
+    /// MiniGrid's partial view (`MiniGrid-*` with 7 x 7 x 3 observations): every byte is
+    /// checked against the object, colour and state encoding.
+    pub fn is_minigrid_view(&self) -> bool {
+        self.env_id.starts_with("MiniGrid-") && self.obs_shape == [7, 7, 3]
+    }
 }
 
 /// A rejected submission: where (the field or the episode, step and env) and what is wrong.
@@ -234,6 +240,19 @@ impl Validator {
                 format!("reward {} is not finite", episode.rewards[step]),
             );
         }
+        if schema.is_minigrid_view()
+            && let Some((byte, problem)) = first_bad_minigrid_cell(&episode.observations)
+        {
+            let (step, cell) = (byte / MINIGRID_VIEW_BYTES, byte % MINIGRID_VIEW_BYTES / 3);
+            return fail(
+                format!(
+                    "{place}, step {step}, view cell ({}, {})",
+                    cell / 7,
+                    cell % 7
+                ),
+                problem,
+            );
+        }
         Ok(())
     }
 
@@ -372,6 +391,59 @@ impl Validator {
         if let Some(e) = chunk.bootstrap_values.iter().position(|v| !v.is_finite()) {
             return fail(format!("rollout, env {e}"), "bootstrap_value is not finite");
         }
+        if schema.is_minigrid_view()
+            && let Some((byte, problem)) = first_bad_minigrid_cell(&chunk.observations)
+        {
+            let (row, cell) = (byte / MINIGRID_VIEW_BYTES, byte % MINIGRID_VIEW_BYTES / 3);
+            return fail(
+                format!(
+                    "rollout, {}, view cell ({}, {})",
+                    at(row),
+                    cell / 7,
+                    cell % 7
+                ),
+                problem,
+            );
+        }
         Ok(candidate)
     }
+}
+
+/// Bytes of one MiniGrid observation: the agent's 7 x 7 view, 3 bytes per cell.
+const MINIGRID_VIEW_BYTES: usize = 7 * 7 * 3;
+
+/// The first cell of `observations` (back-to-back 7 x 7 x 3 views) that MiniGrid's encoding
+/// cannot produce, as its first byte's index and what is wrong. A view cell is (object,
+/// colour, state) with: unseen (0, 0, 0); empty (1, 0, 0); wall, floor, key, ball, box, goal
+/// or lava (2-9 but door) with a colour 0-5 and state 0; a door (4, colour 0-5, state 0
+/// open / 1 closed / 2 locked). The agent (10) never appears in its own view.
+fn first_bad_minigrid_cell(observations: &[u8]) -> Option<(usize, String)> {
+    observations
+        .chunks_exact(3)
+        .enumerate()
+        .find_map(|(i, cell)| {
+            let (object, colour, state) = (cell[0], cell[1], cell[2]);
+            let problem = match object {
+                0 | 1 if colour != 0 || state != 0 => Some(format!(
+                    "({object}, {colour}, {state}) is not a cell: an {} cell is ({object}, 0, 0)",
+                    if object == 0 { "unseen" } else { "empty" }
+                )),
+                0 | 1 => None,
+                2..=9 if colour > 5 => Some(format!(
+                    "({object}, {colour}, {state}): colour {colour} is not one of MiniGrid's 0-5"
+                )),
+                4 if state > 2 => Some(format!(
+                    "({object}, {colour}, {state}): a door's state is 0 open, 1 closed or 2 locked"
+                )),
+                2..=9 if object != 4 && state != 0 => Some(format!(
+                    "({object}, {colour}, {state}): only doors have a state, this object's is 0"
+                )),
+                2..=9 => None,
+                _ => Some(format!(
+                    "({object}, {colour}, {state}): object {object} is not one MiniGrid shows \
+                     (0-9; the agent, 10, is never in its own view)"
+                )),
+            };
+            problem.map(|p| (i * 3, p))
+        })
 }

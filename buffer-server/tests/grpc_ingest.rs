@@ -495,3 +495,92 @@ async fn restart_restores_table_counts_and_samples() {
     assert_eq!(status.code(), Code::InvalidArgument);
     server.stop().await;
 }
+
+/// MiniGrid views are checked byte by byte against the encoding: an episode of all-255
+/// bytes, or one impossible cell in a real-looking view, is refused naming the episode, step
+/// and cell, and nothing is applied; a well-formed view is accepted.
+#[tokio::test]
+async fn minigrid_views_that_the_encoding_cannot_produce_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = start(dir.path(), ServerConfig::default()).await;
+    // A view: unseen cells, empty floor, a grey wall row and a purple locked door.
+    let mut view = vec![0u8; 7 * 7 * 3];
+    for cell in 0..49 {
+        let code: [u8; 3] = match cell {
+            0..=6 => [2, 5, 0],
+            7..=20 => [1, 0, 0],
+            24 => [4, 3, 2],
+            25 => [5, 2, 0],
+            _ => [0, 0, 0],
+        };
+        view[cell * 3..cell * 3 + 3].copy_from_slice(&code);
+    }
+    let minigrid = |views: Vec<Vec<u8>>| {
+        let steps = views.len();
+        Episode {
+            env_id: "MiniGrid-ObstructedMaze-1Dlhb-v0".into(),
+            level_seed: 3,
+            obs_spec: Some(headstart_proto::v1::ObsSpec {
+                shape: vec![7, 7, 3],
+                dtype: ObsDtype::U8 as i32,
+            }),
+            observations: views.concat().into(),
+            actions: vec![2u8; steps].into(),
+            rewards: vec![0.0; steps],
+            terminated: true,
+            ..Episode::default()
+        }
+    };
+    let poisoned = |cell: usize, code: [u8; 3]| {
+        let mut bad = view.clone();
+        bad[cell * 3..cell * 3 + 3].copy_from_slice(&code);
+        minigrid(vec![view.clone(), bad])
+    };
+    let cases = [
+        (minigrid(vec![vec![255; 147]]), "step 0, view cell (0, 0)"),
+        (poisoned(30, [10, 0, 0]), "object 10"),
+        (poisoned(30, [1, 2, 0]), "an empty cell is (1, 0, 0)"),
+        (poisoned(24, [4, 3, 3]), "a door's state"),
+        (poisoned(25, [5, 2, 1]), "only doors have a state"),
+        (poisoned(3, [2, 6, 0]), "colour 6"),
+    ];
+    for (episode, wanted) in cases {
+        let status = server
+            .client
+            .submit_demos(tokio_stream::iter(vec![
+                minigrid(vec![view.clone()]),
+                episode,
+            ]))
+            .await
+            .unwrap_err();
+        assert_eq!(status.code(), Code::InvalidArgument, "{wanted}");
+        assert!(
+            status.message().starts_with("episode 1, step"),
+            "{}",
+            status.message()
+        );
+        assert!(
+            status.message().contains(wanted),
+            "{wanted}: {}",
+            status.message()
+        );
+        assert_eq!(stats(&mut server.client).await.demo_episodes, 0, "{wanted}");
+    }
+    let cell = server
+        .client
+        .submit_demos(tokio_stream::iter(vec![poisoned(30, [10, 0, 0])]))
+        .await
+        .unwrap_err();
+    assert!(
+        cell.message().contains("step 1, view cell (4, 2)"),
+        "{}",
+        cell.message()
+    );
+    server
+        .client
+        .submit_demos(tokio_stream::iter(vec![minigrid(vec![view.clone(), view])]))
+        .await
+        .unwrap();
+    assert_eq!(stats(&mut server.client).await.demo_episodes, 1);
+    server.stop().await;
+}
