@@ -248,7 +248,13 @@ fn kill_9_mid_stream_loses_nothing_acknowledged() {
     )
     .unwrap();
     let data = dir.join("data");
-    let extra = ["--config", config.to_str().unwrap()];
+    // Synthetic demos (well-formed, but of no real level): durability, not replay, is tested.
+    let extra = [
+        "--config",
+        config.to_str().unwrap(),
+        "--verify-demos",
+        "false",
+    ];
     let runtime = tokio::runtime::Runtime::new().unwrap();
     let mut acked: Vec<u64> = Vec::new();
     for round in 0..3u64 {
@@ -583,4 +589,71 @@ fn a_token_read_from_a_file_guards_every_write() {
     assert_eq!(bad.status.code(), Some(2), "{bad:?}");
     assert!(String::from_utf8_lossy(&bad.stderr).contains("holds no token"));
     server.stop();
+}
+
+/// Demos are replayed on their levels by default: the bundled bot dataset goes in, the same
+/// episode with one action changed is refused with INVALID_ARGUMENT naming the episode and
+/// step where the replay departs, and so is an episode of all-255 bytes; neither changes
+/// the table. `--verify-demos false` accepts the changed one.
+#[test]
+fn demos_that_do_not_replay_on_their_level_are_refused() {
+    use headstart_buffer_server::demos::dataset::{demo_message, episode_header};
+    let dir = scratch("replay");
+    let mut reader = headstart_proto::dataset::DatasetReader::open(
+        &workspace().join("data/O1Dlhb_bot.safetensors"),
+    )
+    .unwrap();
+    let header = episode_header(reader.metadata());
+    let demos: Vec<Episode> = reader
+        .episodes()
+        .map(|e| demo_message(&header, e.unwrap()))
+        .collect();
+    // Episode 3 with its action at step 2 changed: every byte still a valid view.
+    let mut changed = demos[3].clone();
+    let mut actions = changed.actions.to_vec();
+    actions[2] = (actions[2] + 1) % 7;
+    changed.actions = actions.into();
+    let mut poisoned = demos[4].clone();
+    poisoned.observations = vec![255u8; poisoned.observations.len()].into();
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let submit = |grpc: &str, episodes: Vec<Episode>| {
+        runtime.block_on(async {
+            let mut client = headstart_buffer_server::client::connect(grpc, None)
+                .await
+                .unwrap();
+            client.submit_demos(tokio_stream::iter(episodes)).await
+        })
+    };
+    let server = Server::start(&dir.join("data"), &[]);
+    let grpc = server.grpc();
+    let before = server_stats(&server);
+    let refused = submit(&grpc, vec![demos[0].clone(), changed.clone()]).unwrap_err();
+    assert_eq!(refused.code(), tonic::Code::InvalidArgument);
+    assert!(
+        refused.message().starts_with("episode 1, step ")
+            && refused.message().contains("does not replay"),
+        "{}",
+        refused.message()
+    );
+    let refused = submit(&grpc, vec![poisoned]).unwrap_err();
+    assert_eq!(refused.code(), tonic::Code::InvalidArgument);
+    assert!(
+        refused
+            .message()
+            .starts_with("episode 0, step 0, view cell"),
+        "{}",
+        refused.message()
+    );
+    assert_eq!(
+        server_stats(&server),
+        before,
+        "refused calls change nothing"
+    );
+    submit(&grpc, demos.clone()).unwrap();
+    assert_eq!(server_stats(&server)["episodes"], 64);
+    server.stop();
+    let unverified = Server::start(&dir.join("data2"), &["--verify-demos", "false"]);
+    submit(&unverified.grpc(), vec![changed]).unwrap();
+    assert_eq!(server_stats(&unverified)["episodes"], 1);
+    unverified.stop();
 }

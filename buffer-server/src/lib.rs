@@ -24,6 +24,7 @@ pub mod service;
 pub mod shm;
 pub mod store;
 pub mod validate;
+pub mod verify;
 pub mod weights;
 
 pub use error::Error;

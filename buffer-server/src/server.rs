@@ -26,6 +26,8 @@ pub struct ServerOptions {
     pub config: ServerConfig,
     /// Bind `shm://NAME` for the bulk uplink.
     pub shm: Option<String>,
+    /// Replays every offline demonstration before it is accepted (None: not replayed).
+    pub verifier: Option<std::sync::Arc<dyn crate::verify::DemoVerifier>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -64,7 +66,10 @@ pub async fn prepare(
         )
     })
     .await??;
-    let shared = Arc::new(Shared::new(options.config.clone(), store, shutdown));
+    let shared = Arc::new(
+        Shared::new(options.config.clone(), store, shutdown)
+            .with_verifier(options.verifier.clone()),
+    );
     let shm = match &options.shm {
         Some(name) => Some(crate::shm::bind(name).await?),
         None => None,

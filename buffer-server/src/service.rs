@@ -26,6 +26,7 @@ use crate::error::Error;
 use crate::rollouts::RolloutQueue;
 use crate::roster::Roster;
 use crate::store::DemoStore;
+use crate::verify::DemoVerifier;
 use crate::weights::{Incoming, WeightsTable};
 
 /// Largest BC batch one SampleDemos call may ask for.
@@ -49,6 +50,8 @@ pub struct Shared {
     /// What the shm uplink has applied of each actor's tagged messages (heartbeat acks).
     pub uplink: crate::shm::UplinkLedger,
     pub shutdown: CancellationToken,
+    /// Replays offline demonstrations before they are accepted.
+    verifier: Option<Arc<dyn DemoVerifier>>,
 }
 
 impl Shared {
@@ -65,7 +68,14 @@ impl Shared {
             accepted_episodes: AtomicU64::new(0),
             uplink,
             shutdown,
+            verifier: None,
         }
+    }
+
+    /// Offline demonstrations are replayed by `verifier` before they are accepted.
+    pub fn with_verifier(mut self, verifier: Option<Arc<dyn DemoVerifier>>) -> Self {
+        self.verifier = verifier;
+        self
     }
 
     /// Applies finished online episodes (gRPC SubmitEpisodes and the shm uplink).
@@ -129,8 +139,17 @@ impl Shared {
         episodes: Vec<Episode>,
         origin: Origin,
     ) -> Result<SubmitAck, Error> {
-        self.store_episodes(move |store| store.submit(episodes, origin))
-            .await
+        let verifier = match origin {
+            Origin::Offline => self.verifier.clone(),
+            Origin::Online => None,
+        };
+        self.store_episodes(move |store| {
+            if let Some(verifier) = verifier {
+                replay_all(verifier.as_ref(), &episodes)?;
+            }
+            store.submit(episodes, origin)
+        })
+        .await
     }
 
     /// Runs a store write (it fsyncs) off the async threads and acknowledges what it took.
@@ -164,6 +183,26 @@ impl Shared {
         metrics::counter!("headstart_rollout_steps_total").increment(rows);
         Ok(SubmitAck { accepted: 1, rows })
     }
+}
+
+/// Every episode of a call replays, or the call is refused naming the first that does not.
+fn replay_all(verifier: &dyn DemoVerifier, episodes: &[Episode]) -> Result<(), Error> {
+    for (index, episode) in episodes.iter().enumerate() {
+        if let Err(unverified) = verifier.verify(episode) {
+            let at = match unverified.step {
+                Some(step) => format!("episode {index}, step {step}"),
+                None => format!("episode {index}"),
+            };
+            return Err(Error::invalid(
+                at,
+                format!(
+                    "does not replay on level {}: {}",
+                    episode.level_seed, unverified.problem
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The tonic service.

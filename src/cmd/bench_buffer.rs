@@ -186,6 +186,7 @@ async fn ingest(args: &BufferBenchArgs, episodes: Vec<Episode>) -> anyhow::Resul
         data_dir: dir.clone(),
         config,
         shm: (args.via == Via::Shm).then(|| shm_name.clone()),
+        verifier: None,
     };
     let shutdown = CancellationToken::new();
     let ready = server::prepare(&options, shutdown.clone()).await?;

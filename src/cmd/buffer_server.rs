@@ -2,16 +2,21 @@
 //!
 //! Prints one JSON line `{"event":"ready","address":"127.0.0.1:PORT",...}` on stdout once
 //! it serves (so `--listen 127.0.0.1:0` works for tests), and `{"event":"stopped"}` after
-//! a clean shutdown (SIGINT/SIGTERM), which writes a final snapshot.
+//! a clean shutdown (SIGINT/SIGTERM), which writes a final snapshot. Offline demos are
+//! replayed on their levels before they are accepted (`--verify-demos`, [`verifier`]).
+
+mod verifier;
 
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 use anyhow::Context;
 use clap::Args;
 use headstart_buffer_server::config::ServerConfig;
 use headstart_buffer_server::server::{self, ServerOptions};
+use headstart_buffer_server::verify::DemoVerifier;
 use serde_json::json;
 use tokio_util::sync::CancellationToken;
 
@@ -34,6 +39,11 @@ pub struct BufferServerArgs {
     /// Serve Prometheus metrics on this address (`/metrics`).
     #[arg(long)]
     pub metrics: Option<SocketAddr>,
+    /// Replay every offline demonstration (SubmitDemos) on its level before accepting it:
+    /// observations and rewards must match byte for byte (MiniGrid; Procgen episodes are
+    /// not replayed). `false` for a server of env ids this build does not know.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set, value_name = "true|false")]
+    pub verify_demos: bool,
     /// The token every call but Stats needs (overrides `auth_token` of the config).
     #[command(flatten)]
     pub token: crate::cmd::TokenArgs,
@@ -73,6 +83,9 @@ async fn serve(
         data_dir: args.data_dir.clone(),
         config,
         shm: args.shm.clone(),
+        verifier: args
+            .verify_demos
+            .then(|| Arc::new(verifier::MiniGridReplay) as Arc<dyn DemoVerifier>),
     };
     let ready = server::prepare(&options, shutdown.clone())
         .await

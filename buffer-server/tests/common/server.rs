@@ -31,6 +31,7 @@ pub async fn start(dir: &Path, config: ServerConfig) -> Running {
         data_dir: dir.to_owned(),
         config,
         shm: None,
+        verifier: None,
     };
     let ready = server::prepare(&options, shutdown.clone()).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

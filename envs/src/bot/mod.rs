@@ -5,7 +5,8 @@
 //! - [`run_episode`]: one recorded episode on a level, by the expert (optionally taking a
 //!   uniformly random action with probability `epsilon`, then replanning) or by a
 //!   uniformly random policy.
-//! - [`replay_episode`]: checks a recorded episode against the env, step by step.
+//! - [`replay_episode`]: checks a recorded episode against the env, step by step
+//!   ([`replay_recording`]: one its recorder may have cut short).
 
 mod episode;
 mod model;
@@ -13,7 +14,7 @@ mod replay;
 mod search;
 
 pub use episode::{DemoPolicy, RecordedEpisode, run_episode};
-pub use replay::{ReplayMismatch, replay_episode};
+pub use replay::{ReplayMismatch, replay_episode, replay_recording};
 
 use crate::EnvError;
 use crate::minigrid::{Action, MiniGridEnv};

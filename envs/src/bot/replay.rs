@@ -21,6 +21,30 @@ pub fn replay_episode(
     actions: &[u8],
     rewards: &[f32],
 ) -> Result<Option<ReplayMismatch>, EnvError> {
+    replay(env, level_seed, obs, actions, rewards, true)
+}
+
+/// [`replay_episode`] of a recording that may stop before its episode ends (one cut short by
+/// its recorder, marked truncated): it must match as far as it goes and not outlive the
+/// replayed episode.
+pub fn replay_recording(
+    env: &mut MiniGridEnv,
+    level_seed: u64,
+    obs: &[u8],
+    actions: &[u8],
+    rewards: &[f32],
+) -> Result<Option<ReplayMismatch>, EnvError> {
+    replay(env, level_seed, obs, actions, rewards, false)
+}
+
+fn replay(
+    env: &mut MiniGridEnv,
+    level_seed: u64,
+    obs: &[u8],
+    actions: &[u8],
+    rewards: &[f32],
+    must_end: bool,
+) -> Result<Option<ReplayMismatch>, EnvError> {
     let mismatch = |step: usize, what: String| Ok(Some(ReplayMismatch { step, what }));
     if actions.is_empty()
         || rewards.len() != actions.len()
@@ -72,7 +96,7 @@ pub fn replay_episode(
                 ),
             );
         }
-        if !ended && step == last {
+        if must_end && !ended && step == last {
             return mismatch(
                 step,
                 "the recorded episode stops here but the replayed one goes on".to_owned(),
