@@ -600,7 +600,7 @@ fn demos_that_do_not_replay_on_their_level_are_refused() {
     use headstart_buffer_server::demos::dataset::{demo_message, episode_header};
     let dir = scratch("replay");
     let mut reader = headstart_proto::dataset::DatasetReader::open(
-        &workspace().join("data/O1Dlhb_bot.safetensors"),
+        workspace().join("data/O1Dlhb_bot.safetensors"),
     )
     .unwrap();
     let header = episode_header(reader.metadata());
