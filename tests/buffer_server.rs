@@ -7,10 +7,10 @@
 
 mod common;
 
-use common::scratch;
+use common::{python, scratch, workspace};
 
 use std::io::{BufRead, BufReader, Read, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, ChildStdout, Command, Output, Stdio};
 use std::time::Duration;
 
@@ -23,22 +23,6 @@ use prost::Message;
 use serde_json::Value;
 
 const EXE: &str = env!("CARGO_BIN_EXE_headstart");
-
-fn workspace() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn python() -> PathBuf {
-    let python = std::env::var_os("HEADSTART_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace().join(".venv/bin/python"));
-    assert!(
-        python.exists(),
-        "no Python at {} (set HEADSTART_PYTHON or run scripts/setup.sh to create .venv)",
-        python.display()
-    );
-    python
-}
 
 struct Server {
     child: Child,

@@ -77,6 +77,7 @@ fn a_run_to_total_frames_leaves_its_folder_and_no_process() {
     }
     let png = std::fs::read(run_dir.join("curve.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    tensorboard_scalars_equal_the_rows(&run_dir, &rows);
     let resolved_text = std::fs::read_to_string(run_dir.join("config.toml")).unwrap();
     // The transport is recorded as a comment, so the file still loads as a config.
     assert!(
@@ -341,4 +342,55 @@ fn a_run_stops_only_on_a_full_window_and_its_window_repeats() {
     for version in common {
         assert_eq!(a[&version], b[&version], "test return of version {version}");
     }
+}
+
+/// The run's TensorBoard event files, read by TensorBoard's own loader, hold each row's
+/// scalars at its frame count, equal (as f32) to `metrics.jsonl`'s values.
+fn tensorboard_scalars_equal_the_rows(run_dir: &Path, rows: &[Value]) {
+    let out = Command::new(common::python())
+        .arg(common::workspace().join("scripts/python/tensorboard_read.py"))
+        .arg(run_dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let mut read = std::collections::BTreeMap::new();
+    for line in String::from_utf8(out.stdout).unwrap().lines() {
+        let scalar: Value = serde_json::from_str(line).unwrap();
+        let key = (
+            scalar["tag"].as_str().unwrap().to_owned(),
+            scalar["step"].as_u64().unwrap(),
+        );
+        // As f32 on both sides: serde_json's float parsing may miss by an ulp of f64.
+        let value = scalar["value"].as_f64().unwrap() as f32;
+        assert!(read.insert(key, value).is_none(), "{line}");
+    }
+    let mut wanted = std::collections::BTreeMap::new();
+    for row in rows {
+        let step = row["frames"].as_u64().unwrap();
+        for (tag, key) in [
+            ("loss/policy", &row["policy_loss"]),
+            ("loss/value", &row["value_loss"]),
+            ("loss/entropy", &row["entropy"]),
+            ("loss/bc", &row["bc_loss"]),
+            ("perf/fps", &row["fps"]),
+            ("demos/rows", &row["demo_rows"]),
+            ("train/episodes_total", &row["episodes_total"]),
+            ("train/return_mean100", &row["return_mean100"]),
+            ("perf/phase_ms_ppo", &row["phase_ms"]["ppo"]),
+        ] {
+            if let Some(value) = key.as_f64() {
+                wanted.insert((tag.to_owned(), step), value as f32);
+            }
+        }
+    }
+    assert!(!wanted.is_empty());
+    for (key, value) in &wanted {
+        assert_eq!(read.get(key), Some(value), "{key:?}");
+    }
+    // Nothing the rows do not have: every tag read at a step the rows have.
+    let steps: std::collections::BTreeSet<u64> = wanted.keys().map(|(_, s)| *s).collect();
+    assert!(
+        read.keys().all(|(_, step)| steps.contains(step)),
+        "{read:?}"
+    );
 }

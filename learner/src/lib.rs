@@ -20,6 +20,7 @@ pub mod ppo;
 pub mod rollout;
 pub mod serial;
 pub mod service;
+pub mod tensorboard;
 
 pub use bc::{BcBatch, DemoRows, DemoSource};
 pub use config::{Backend, BcConfig, PpoConfig};

@@ -6,6 +6,8 @@ use headstart_proto::window::ReturnWindow;
 use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::config::Backend;
+use crate::error::LearnerError;
+use crate::service::LearnerEvent;
 
 /// Adds a finished training episode to the window of the last 100 (`return_mean100`, `None`
 /// until the window is full): the same window the buffer server reports in its Stats.
@@ -109,4 +111,52 @@ pub fn finite(x: f64) -> Option<f64> {
 /// as NaN, so a row with a diverged loss still parses.
 pub(crate) fn nullable<'de, D: Deserializer<'de>>(deserializer: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(deserializer)?.unwrap_or(f64::NAN))
+}
+
+/// A run folder's metrics, the same in both modes: `metrics.jsonl` (one JSON line per
+/// [`LearnerEvent`] that is a row: each update, the BC-only evaluation) and, beside it, a
+/// TensorBoard event file of the same rows' scalars ([`crate::tensorboard`]).
+pub struct MetricsLog {
+    jsonl: std::fs::File,
+    events: crate::tensorboard::EventWriter,
+}
+
+impl MetricsLog {
+    /// Opens `dir/metrics.jsonl`: appended to after the rows past `resumed_updates` are
+    /// dropped (a resume), or created empty; and a new event file.
+    pub fn open(dir: &std::path::Path, resumed_updates: Option<u64>) -> Result<Self, LearnerError> {
+        let path = dir.join("metrics.jsonl");
+        let io = |path: &std::path::Path| {
+            let path = path.display().to_string();
+            move |source| LearnerError::Io { path, source }
+        };
+        let jsonl = match resumed_updates {
+            Some(updates) => {
+                crate::checkpoint::truncate_metrics(&path, "update", updates)?;
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(&path)
+            }
+            None => std::fs::File::create(&path),
+        }
+        .map_err(io(&path))?;
+        let events = crate::tensorboard::EventWriter::create(dir).map_err(io(dir))?;
+        Ok(Self { jsonl, events })
+    }
+
+    /// Appends `event` as one line (flushed: a crash keeps it) and its scalars.
+    pub fn append(&mut self, event: &LearnerEvent) -> Result<(), LearnerError> {
+        use std::io::Write;
+        let path = "metrics.jsonl".to_owned();
+        writeln!(self.jsonl, "{}", crate::service::to_line(event))
+            .and_then(|()| self.jsonl.flush())
+            .map_err(|source| LearnerError::Io { path, source })?;
+        self.events
+            .write_event(event)
+            .map_err(|source| LearnerError::Io {
+                path: self.events.path().display().to_string(),
+                source,
+            })
+    }
 }

@@ -27,6 +27,25 @@ pub fn scratch(test: &str) -> PathBuf {
     dir
 }
 
+/// The repository root.
+pub fn workspace() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The Python the tests use as a peer: `HEADSTART_PYTHON`, or the project's `.venv`
+/// (scripts/setup.sh makes it); a missing one fails the test rather than skipping it.
+pub fn python() -> PathBuf {
+    let python = std::env::var_os("HEADSTART_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace().join(".venv/bin/python"));
+    assert!(
+        python.exists(),
+        "no Python at {} (set HEADSTART_PYTHON or run scripts/setup.sh to create .venv)",
+        python.display()
+    );
+    python
+}
+
 /// `headstart train` with stdout read line by line; SIGKILLed if the test fails early.
 pub struct Train {
     pub child: Child,

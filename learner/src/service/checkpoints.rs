@@ -1,16 +1,15 @@
 //! The learner role's state in its run dir: `checkpoints/latest.safetensors` (the learner
-//! crate's checkpoint plus the published version and the training time) and the rows of
-//! `metrics.jsonl`, kept consistent over restarts.
+//! crate's checkpoint plus the published version and the training time), kept consistent
+//! over restarts with the rows of `metrics.jsonl` (`crate::metrics::MetricsLog`).
 
 use std::cell::Cell;
-use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use candle_core::Device;
 
 use super::error::ServiceError;
-use crate::checkpoint::{read_checkpoint, truncate_metrics, write_replacing};
+use crate::checkpoint::{read_checkpoint, write_replacing};
 use crate::{Learner, LearnerConfig, LearnerError};
 
 /// How old the last fsynced checkpoint may get.
@@ -101,21 +100,4 @@ impl Checkpoints {
         }
         Ok((learner, saved))
     }
-}
-
-/// Opens `metrics.jsonl`: appended to after the rows past `resumed_updates` are dropped,
-/// or created empty.
-pub fn open_metrics(dir: &Path, resumed_updates: Option<u64>) -> Result<File, ServiceError> {
-    let path = dir.join("metrics.jsonl");
-    let opened = match resumed_updates {
-        Some(updates) => {
-            truncate_metrics(&path, "update", updates)?;
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(&path)
-        }
-        None => File::create(&path),
-    };
-    opened.map_err(ServiceError::io(format!("opening {}", path.display())))
 }

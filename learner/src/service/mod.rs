@@ -28,7 +28,6 @@ mod publish;
 mod versions;
 
 use std::future::Future;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::pin::Pin;
 use std::time::Instant;
@@ -46,8 +45,9 @@ pub use error::{HookError, ServiceError};
 pub use events::{Collected, LearnerEvent, PhaseMs, UpdateRow, to_line};
 
 use crate::bebold::BeBold;
+use crate::metrics::MetricsLog;
 use crate::{Learner, LearnerConfig};
-use checkpoints::{Checkpoints, open_metrics};
+use checkpoints::Checkpoints;
 use demos::{bc_phase, fetch_demos};
 use link::Link;
 use publish::{Blob, publish, publish_blob};
@@ -123,13 +123,6 @@ fn emit(events: &Events, event: LearnerEvent) {
     }
 }
 
-/// Appends `event` to `metrics.jsonl` as one line (and flushes: a crash keeps it).
-fn append(metrics: &mut std::fs::File, event: &LearnerEvent) -> Result<(), ServiceError> {
-    writeln!(metrics, "{}", to_line(event))
-        .and_then(|()| metrics.flush())
-        .map_err(ServiceError::io("writing metrics.jsonl"))
-}
-
 /// Runs the learner until `shutdown` is cancelled or its update or frame limit is reached,
 /// reporting progress on `events`.
 pub async fn run(
@@ -153,7 +146,7 @@ pub async fn run(
         _ => None,
     };
     let mut metrics = match &config.run_dir {
-        Some(dir) => Some(open_metrics(
+        Some(dir) => Some(MetricsLog::open(
             dir,
             resumed.as_ref().map(|(l, _)| l.counters().updates),
         )?),
@@ -246,8 +239,8 @@ pub async fn run(
                     };
                     row.remove("event");
                     let event = LearnerEvent::PretrainEval(row);
-                    if let Some(file) = metrics.as_mut() {
-                        append(file, &event)?;
+                    if let Some(log) = metrics.as_mut() {
+                        log.append(&event)?;
                     }
                     emit(&events, event);
                 }
@@ -429,8 +422,8 @@ pub async fn run(
         let event = LearnerEvent::Update(Box::new(row));
         // Row, then checkpoint, then publish: a crash between any two leaves a checkpoint
         // that the rows past it are dropped against, and no served version ahead of it.
-        if let Some(file) = metrics.as_mut() {
-            append(file, &event)?;
+        if let Some(log) = metrics.as_mut() {
+            log.append(&event)?;
         }
         run.checkpoint(&learner)?;
         let Some((acknowledged, _)) = publish_blob(&mut link, blob).await? else {

@@ -2,8 +2,6 @@
 //! built, and the loop of pre-training, updates, metrics rows and checkpoints, written in
 //! the learner role's run-folder layout.
 
-use std::fs::OpenOptions;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -13,7 +11,7 @@ use headstart_envs::minigrid::{
 };
 use headstart_envs::procgen::{Game, ProcgenOptions, ProcgenVecEnv};
 use headstart_learner::checkpoint::write_atomic;
-use headstart_learner::metrics::UpdateRow;
+use headstart_learner::metrics::{MetricsLog, UpdateRow};
 use headstart_learner::serial::{SerialConfig, SerialRun};
 use headstart_learner::service::LearnerEvent;
 use headstart_learner::{BcConfig, LearnerConfig, LearnerError, PpoConfig};
@@ -202,7 +200,6 @@ fn drive<E: VecEnv>(
     let checkpoint = run_dir.join("checkpoints").join("latest.safetensors");
     std::fs::create_dir_all(run_dir.join("checkpoints"))
         .with_context(|| format!("creating {}", run_dir.join("checkpoints").display()))?;
-    let metrics_path = run_dir.join("metrics.jsonl");
     let device = headstart_policy::default_device()?;
     let mut run = if args.resume {
         let bytes = std::fs::read(&checkpoint).map_err(|e| {
@@ -225,18 +222,15 @@ fn drive<E: VecEnv>(
             )));
         }
         run.set_max_frames(config.max_frames);
-        truncate_metrics(&metrics_path, run.learner().counters().updates)?;
         run
     } else {
         SerialRun::new(config.clone(), env, &device)?
     };
-    let mut metrics = OpenOptions::new()
-        .create(true)
-        .append(args.resume)
-        .write(true)
-        .truncate(!args.resume)
-        .open(&metrics_path)
-        .with_context(|| format!("opening {}", metrics_path.display()))?;
+    // The learner role's run-folder metrics: rows past the checkpoint are dropped on a
+    // resume (and regenerated, identically), TensorBoard events beside them.
+    let resumed_updates = args.resume.then(|| run.learner().counters().updates);
+    let mut metrics = MetricsLog::open(run_dir, resumed_updates)
+        .with_context(|| format!("opening the metrics of {}", run_dir.display()))?;
 
     if let Some(loss) = run.pretrain(demo_buffer(&mut demos))? {
         tracing::info!(
@@ -249,17 +243,16 @@ fn drive<E: VecEnv>(
     if let Some(eval) = pretrain_eval.filter(|_| !args.resume) {
         let policy =
             crate::cmd::eval::learner_policy(run.learner(), run.learner().counters().updates)?;
-        let row = eval.row(&policy, args.pretrain_steps)?;
-        writeln!(metrics, "{row}")?;
-        metrics.flush()?;
+        let mut row = eval.row(&policy, args.pretrain_steps)?;
+        let mut row = row.as_object_mut().map(std::mem::take).unwrap_or_default();
+        row.remove("event");
+        metrics.append(&LearnerEvent::PretrainEval(row))?;
     }
     let mut last: Option<UpdateRow> = None;
     while !run.done() {
         let row = run.update(demo_buffer(&mut demos))?;
         // The learner role's line: the row tagged `"event": "update"`.
-        let line = LearnerEvent::Update(Box::new(row.clone()));
-        writeln!(metrics, "{}", headstart_learner::service::to_line(&line))?;
-        metrics.flush()?;
+        metrics.append(&LearnerEvent::Update(Box::new(row.clone())))?;
         if args.checkpoint_every > 0 && row.update.is_multiple_of(args.checkpoint_every) {
             write_atomic(&checkpoint, &run.checkpoint_bytes()?)?;
         }
@@ -295,11 +288,4 @@ fn resume_error(path: &Path, e: LearnerError) -> anyhow::Error {
         }
         other => other.into(),
     }
-}
-
-/// Keeps only the metrics rows up to `updates` (rows written after the last checkpoint are
-/// regenerated, identically, by the resumed run); the learner role resumes the same way.
-fn truncate_metrics(path: &Path, updates: u64) -> anyhow::Result<()> {
-    headstart_learner::checkpoint::truncate_metrics(path, "update", updates)
-        .with_context(|| format!("dropping rows past update {updates}"))
 }
