@@ -22,6 +22,7 @@ pub mod figures;
 pub mod learner;
 pub mod plan;
 pub mod plot;
+pub mod progress;
 pub mod status;
 pub mod sweep;
 pub mod train;

@@ -113,6 +113,7 @@ pub fn run(args: &GenerateArgs) -> anyhow::Result<()> {
     let mut skipped: Vec<serde_json::Value> = Vec::new();
     let (mut successes, mut return_sum, mut random_actions) = (0u64, 0f64, 0u64);
     let mut attempt = 0u64;
+    let _bar = crate::cmd::progress::start("generate", args.episodes, "episodes");
     while (writer.num_episodes() as u64) < args.episodes {
         if skipped.len() as u64 >= level_count {
             anyhow::bail!(
@@ -155,6 +156,10 @@ pub fn run(args: &GenerateArgs) -> anyhow::Result<()> {
                 rewards: &episode.rewards,
             })
             .map_err(dataset_error)?;
+        crate::cmd::progress::set(
+            writer.num_episodes() as u64,
+            format!("{successes} solved, {} skipped", skipped.len()),
+        );
     }
     let steps = writer.num_steps() as u64;
     let written = writer.finish().map_err(dataset_error)?;

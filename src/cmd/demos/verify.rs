@@ -48,9 +48,12 @@ pub fn run(args: &VerifyArgs) -> anyhow::Result<()> {
     let (task, rng, order) = replay_settings(&file, reader.metadata())?;
     let mut env = MiniGridEnv::new(task, rng, order);
     let mut verdicts = Vec::with_capacity(reader.num_episodes());
+    let bar = crate::cmd::progress::start("verify", reader.num_episodes() as u64, "episodes");
+    let mut not_replayed = 0;
     for index in 0..reader.num_episodes() {
         let episode = reader.read_episode(index).map_err(dataset_error)?;
         let mismatch = replay(&mut env, &episode)?;
+        let mismatch_seen = mismatch.is_some();
         verdicts.push(EpisodeVerdict {
             index,
             level_seed: episode.level_seed,
@@ -60,7 +63,10 @@ pub fn run(args: &VerifyArgs) -> anyhow::Result<()> {
             first_mismatch_step: mismatch.as_ref().map(|(step, _)| *step),
             mismatch: mismatch.map(|(_, what)| what),
         });
+        not_replayed += usize::from(mismatch_seen);
+        crate::cmd::progress::set(index as u64 + 1, format!("{not_replayed} do not replay"));
     }
+    drop(bar);
     let failed: Vec<&EpisodeVerdict> = verdicts.iter().filter(|v| !v.replayed_ok).collect();
     let failed_count = failed.len();
     if args.json {

@@ -109,10 +109,7 @@ impl Sweep {
     }
 
     pub(super) fn say(&self, line: String) {
-        match &self.bar {
-            Some(bar) => bar.println(line),
-            None => eprintln!("{line}"),
-        }
+        crate::cmd::progress::say(line);
     }
 }
 

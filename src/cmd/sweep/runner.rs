@@ -2,7 +2,7 @@
 //! run as a child `headstart train` whose events are copied into the run folder.
 
 use std::collections::VecDeque;
-use std::io::{BufRead, BufReader, IsTerminal, Write};
+use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
@@ -39,7 +39,8 @@ pub(super) struct Sweep {
     pub(super) failed: Vec<String>,
     pub(super) fps_per_job: f64,
     pub(super) started: Instant,
-    pub(super) bar: Option<indicatif::ProgressBar>,
+    /// Held for its drop, which clears the bar.
+    pub(super) _bar: crate::cmd::progress::Progress,
 }
 
 impl Sweep {
@@ -51,16 +52,7 @@ impl Sweep {
         fps_per_job: f64,
     ) -> Sweep {
         let total_frames = todo.iter().map(|r| r.frames).sum();
-        let bar = std::io::stderr().is_terminal().then(|| {
-            let bar = indicatif::ProgressBar::new(total_frames);
-            bar.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "[sweep] {bar:40} {percent:>3}% {msg} | {per_sec} | ETA {eta}",
-                )
-                .expect("a valid template"),
-            );
-            bar
-        });
+        let bar = crate::cmd::progress::start("sweep", total_frames, "frames");
         Sweep {
             exe,
             transport: match args.transport {
@@ -76,7 +68,7 @@ impl Sweep {
             failed: Vec::new(),
             fps_per_job,
             started: Instant::now(),
-            bar,
+            _bar: bar,
         }
     }
 
@@ -112,17 +104,14 @@ impl Sweep {
                     None => index += 1,
                 }
             }
-            if let Some(bar) = &self.bar {
-                let live: u64 = running
-                    .iter()
-                    .map(|r| r.frames.load(Ordering::Relaxed))
-                    .sum();
-                bar.set_position((self.finished_frames + live).min(self.total_frames));
-                bar.set_message(format!("{}/{} runs", self.finished_runs, self.total_runs));
-            }
-        }
-        if let Some(bar) = &self.bar {
-            bar.finish_and_clear();
+            let live: u64 = running
+                .iter()
+                .map(|r| r.frames.load(Ordering::Relaxed))
+                .sum();
+            crate::cmd::progress::set(
+                self.finished_frames + live,
+                format!("{}/{} runs", self.finished_runs, self.total_runs),
+            );
         }
         let wall_s = self.started.elapsed().as_secs_f64();
         print_json(&json!({

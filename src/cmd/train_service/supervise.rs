@@ -261,11 +261,11 @@ fn count_restart(
         );
     }
     *count += 1;
-    eprintln!(
+    crate::cmd::progress::say(format!(
         "[train] {} exited ({}); restarting",
         role.name(),
         describe(status)
-    );
+    ));
     Ok(())
 }
 
@@ -298,6 +298,7 @@ async fn drive(
     }
     let config = &launch.config;
     let started = Instant::now();
+    let _bar = crate::cmd::progress::start("train", config.learner.total_frames, "frames");
     let pid = spawn_learner(launch, children, &grpc, true)?;
     print(&json!({"event": "spawned", "role": "learner", "pid": pid}));
     for index in 0..config.actors.count {
@@ -403,23 +404,23 @@ fn learner_event(
     event: LearnerEvent,
 ) -> Option<&'static str> {
     match event {
-        LearnerEvent::Pretrained { steps, bc_loss } => eprintln!(
+        LearnerEvent::Pretrained { steps, bc_loss } => crate::cmd::progress::say(format!(
             "[train] pre-trained {steps} BC steps, loss {bc_loss:.4} ({:.0} s)",
             started.elapsed().as_secs_f64()
-        ),
+        )),
         // The BC-only numbers (the learner wrote the row to metrics.jsonl).
         LearnerEvent::PretrainEval(ref row) => {
             let test = match row.get("pretrain_eval_test_return").and_then(Value::as_f64) {
                 Some(ret) => format!(", test levels {ret:.3}"),
                 None => String::new(),
             };
-            eprintln!(
+            crate::cmd::progress::say(format!(
                 "[train] BC only: return {:.3} on training levels{test} ({} episodes each)",
                 row.get("pretrain_eval_return")
                     .and_then(Value::as_f64)
                     .unwrap_or(f64::NAN),
                 row.get("pretrain_eval_episodes").unwrap_or(&Value::Null),
-            );
+            ));
             print(&json!(event));
         }
         LearnerEvent::Update(row) => {
@@ -427,7 +428,7 @@ fn learner_event(
             return record(outcome, &row, wall_s, launch.targets);
         }
         LearnerEvent::Collected(ref collected) => {
-            eprintln!(
+            crate::cmd::progress::say(format!(
                 "[collect] return_mean100 {} > {} at update {} ({} frames): {} ({} episodes, {} rows)",
                 json!(collected.return_mean100),
                 json!(collected.threshold),
@@ -436,7 +437,7 @@ fn learner_event(
                 collected.file,
                 collected.episodes,
                 collected.rows
-            );
+            ));
             let last = collected.remaining == 0;
             print(&json!(event));
             if let LearnerEvent::Collected(collected) = event {
@@ -488,13 +489,20 @@ fn record(
         None => format!("- ({}/100 episodes)", outcome.episodes_in_window),
     };
     let test_text = test.map(|t| format!(" | test {t:.3}")).unwrap_or_default();
-    eprintln!(
-        "[train] update {} | frames {frames} | return_mean100 {window}{test_text} | actors {} | demos {} rows | {:.0} fps | {wall_s:.0} s",
-        outcome.updates,
-        row.actors_alive,
-        row.demo_rows,
-        frames as f64 / wall_s.max(1e-9),
+    crate::cmd::progress::set(
+        frames,
+        format!("update {} | return {window}{test_text}", outcome.updates),
     );
+    // On a terminal the bar carries this; elsewhere one line per update.
+    if !crate::cmd::progress::shown() {
+        crate::cmd::progress::say(format!(
+            "[train] update {} | frames {frames} | return_mean100 {window}{test_text} | actors {} | demos {} rows | {:.0} fps | {wall_s:.0} s",
+            outcome.updates,
+            row.actors_alive,
+            row.demo_rows,
+            frames as f64 / wall_s.max(1e-9),
+        ));
+    }
     let reached = if matches!((targets.train_return, ret), (Some(t), Some(r)) if r >= t) {
         Some("target_return")
     } else if matches!((targets.test_return, test), (Some(t), Some(r)) if r >= t) {
