@@ -12,9 +12,10 @@ use headstart_envs::minigrid::SeedRange;
 use prost::Message;
 
 use common::roles::{
-    ENVS, Learner, SEED, STEPS, TASK, actor, layout, listen_address, server, server_with,
+    ENVS, Learner, SEED, STEPS, TASK, actor, bad_arguments_exit_with_code_2, layout,
+    listen_address, server, server_with,
 };
-use common::{EXE, scratch};
+use common::scratch;
 
 /// What actor `actor_id` must send for its first rollouts, computed in-process.
 fn expected_chunks(learner: &Learner, actor_id: u32, versions: &[u64]) -> Vec<Vec<u8>> {
@@ -188,22 +189,17 @@ fn evaluator_reports_test_return_and_success_on_test_levels() {
 
 #[test]
 fn bad_actor_arguments_exit_with_code_2() {
-    for args in [
-        &["--task", "NoSuchTask"][..],
-        &["--task", TASK, "--envs", "0"],
-        &["--task", TASK, "--evaluator", "--test-levels", "10..20"],
-        &["--task", TASK, "--train-levels", "5..5"],
-        &["--task", TASK, "--test-levels", "100000..100010"],
-        &["--task", TASK, "--shm", "shm://uplink"],
-    ] {
-        let mut full = vec!["actor", "--server", "grpc://127.0.0.1:1"];
-        full.extend_from_slice(args);
-        let out = std::process::Command::new(EXE)
-            .args(&full)
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(2), "{full:?}: {out:?}");
-    }
+    bad_arguments_exit_with_code_2(
+        "actor",
+        &[
+            &["--task", "NoSuchTask"],
+            &["--task", TASK, "--envs", "0"],
+            &["--task", TASK, "--evaluator", "--test-levels", "10..20"],
+            &["--task", TASK, "--train-levels", "5..5"],
+            &["--task", TASK, "--test-levels", "100000..100010"],
+            &["--task", TASK, "--shm", "shm://uplink"],
+        ],
+    );
 }
 
 #[test]

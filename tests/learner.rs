@@ -4,8 +4,10 @@
 
 mod common;
 
-use common::roles::{ENVS, Learner, Proc, TASK, actor_with_steps, server};
-use common::{EXE, scratch};
+use common::roles::{
+    ENVS, Learner, Proc, TASK, actor_with_steps, bad_arguments_exit_with_code_2, server,
+};
+use common::scratch;
 
 #[test]
 fn learner_process_trains_on_two_actors_rollouts_and_the_demos_table() {
@@ -18,25 +20,13 @@ fn learner_process_trains_on_two_actors_rollouts_and_the_demos_table() {
     let _a1 = actor_with_steps(&grpc, 1, steps, &[]);
     let run_dir = dir.join("run");
     let per_update = 2 * ENVS * steps;
-    let mut learner = Proc::spawn(&[
-        "learner",
-        "--server",
+    let mut learner = learner(
         &grpc,
-        "--task",
-        TASK,
-        "--steps-per-update",
-        &per_update.to_string(),
-        "--updates",
-        "3",
-        "--seed",
-        "1",
-        "--bc-batches",
+        per_update,
+        3,
         "2",
-        "--bc-batch-size",
-        "32",
-        "--run-dir",
-        run_dir.to_str().unwrap(),
-    ]);
+        &["--seed", "1", "--run-dir", run_dir.to_str().unwrap()],
+    );
     assert_eq!(learner.event("published")["version"], 0);
     for update in 1..=3u64 {
         let row = learner.event("update");
@@ -64,19 +54,37 @@ fn learner_process_trains_on_two_actors_rollouts_and_the_demos_table() {
 
 #[test]
 fn bad_learner_arguments_exit_with_code_2() {
-    for args in [
-        &["--task", "NoSuchTask"][..],
-        &["--task", TASK, "--steps-per-update", "10"],
-        &["--task", TASK, "--bc-batch-size", "0"],
-    ] {
-        let mut full = vec!["learner", "--server", "grpc://127.0.0.1:1"];
-        full.extend_from_slice(args);
-        let out = std::process::Command::new(EXE)
-            .args(&full)
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(2), "{full:?}: {out:?}");
-    }
+    bad_arguments_exit_with_code_2(
+        "learner",
+        &[
+            &["--task", "NoSuchTask"],
+            &["--task", TASK, "--steps-per-update", "10"],
+            &["--task", TASK, "--bc-batch-size", "0"],
+        ],
+    );
+}
+
+/// The learner process on `grpc`: `updates` updates of `per_update` frames, `bc_batches` BC
+/// steps of 32 rows after each, plus `extra` flags.
+fn learner(grpc: &str, per_update: usize, updates: u64, bc_batches: &str, extra: &[&str]) -> Proc {
+    let (per_update, updates) = (per_update.to_string(), updates.to_string());
+    let mut args = vec![
+        "learner",
+        "--server",
+        grpc,
+        "--task",
+        TASK,
+        "--steps-per-update",
+        &per_update,
+        "--updates",
+        &updates,
+        "--bc-batches",
+        bc_batches,
+        "--bc-batch-size",
+        "32",
+    ];
+    args.extend_from_slice(extra);
+    Proc::spawn(&args)
 }
 
 /// One distributed run (server, 2 actors, learner) of `updates` updates; the sha256 of the
@@ -88,23 +96,8 @@ fn distributed_run(test: &str, actors: u32, updates: u64, bc_batches: &str) -> V
     let _actors: Vec<Proc> = (0..actors)
         .map(|id| actor_with_steps(&grpc, id, steps, &[]))
         .collect();
-    let per_update = (actors as usize * ENVS * steps).to_string();
-    let updates_arg = updates.to_string();
-    let mut learner = Proc::spawn(&[
-        "learner",
-        "--server",
-        &grpc,
-        "--task",
-        TASK,
-        "--steps-per-update",
-        &per_update,
-        "--updates",
-        &updates_arg,
-        "--bc-batches",
-        bc_batches,
-        "--bc-batch-size",
-        "32",
-    ]);
+    let per_update = actors as usize * ENVS * steps;
+    let mut learner = learner(&grpc, per_update, updates, bc_batches, &[]);
     let hashes = (0..updates)
         .map(|_| {
             learner.event("update")["weights_sha256"]

@@ -204,3 +204,17 @@ pub fn layout(batch: &RolloutBatch) -> Vec<(u32, Vec<u32>, u32, u64, u64)> {
 pub fn listen_address(grpc: &str) -> String {
     grpc.trim_start_matches("grpc://").to_owned()
 }
+
+/// `headstart ROLE --server grpc://127.0.0.1:1 CASE...` exits with code 2 (bad input, before
+/// any connection) for every case.
+pub fn bad_arguments_exit_with_code_2(role: &str, cases: &[&[&str]]) {
+    for case in cases {
+        let mut full = vec![role, "--server", "grpc://127.0.0.1:1"];
+        full.extend_from_slice(case);
+        let out = std::process::Command::new(EXE)
+            .args(&full)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{full:?}: {out:?}");
+    }
+}
