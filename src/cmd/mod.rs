@@ -50,7 +50,8 @@ pub struct TokenArgs {
     #[arg(long, env = "HEADSTART_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
     /// Read the bearer token from this file (its first line; a Docker or Kubernetes secret).
-    #[arg(long, value_name = "FILE", conflicts_with = "token")]
+    /// It wins over --token and `HEADSTART_TOKEN` (compose sets the variable, often empty).
+    #[arg(long, value_name = "FILE")]
     pub token_file: Option<std::path::PathBuf>,
 }
 

@@ -365,13 +365,14 @@ pub async fn run(
             .map(|c| trained_on.saturating_sub(c.policy_version))
             .collect();
         let evaluation = server.latest_evaluation.as_ref();
+        let steps = rollout_steps(&batch);
         let row = UpdateRow {
             update: after.updates,
             policy_version: trained_on,
             published: run.version,
             frames: after.frames,
             chunks: batch.chunks.len(),
-            steps: rollout_steps(&batch),
+            steps,
             timed_out: batch.timed_out,
             dropped_stale: batch.dropped_stale,
             policy_lag_min: lags.iter().min().copied(),
@@ -393,7 +394,7 @@ pub async fn run(
             demo_rows: server.demo_rows,
             actors_alive: server.actors_alive,
             server_frames: server.frames,
-            fps: rollout_steps(&batch) as f64 / waiting_since.elapsed().as_secs_f64(),
+            fps: steps as f64 / waiting_since.elapsed().as_secs_f64(),
             wall_s: run.wall_s(),
             weights_sha256: blob.sha256.clone(),
             backend: learner.backend(),
