@@ -27,7 +27,7 @@ use prost::Message;
 use serde_json::json;
 use tokio_util::sync::CancellationToken;
 
-use super::bad_input;
+use super::{bad_input, progress};
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Phase {
@@ -125,6 +125,7 @@ fn ranking(args: &BufferBenchArgs, episodes: &[Episode]) -> anyhow::Result<()> {
     }
     let (mut insert_s, mut sample_s) = (Vec::new(), Vec::new());
     let (mut inserted, mut rescored) = (0u64, 0u64);
+    let _bar = progress::start("bench buffer: ranking", args.updates as u64, "updates");
     for update in 0..args.updates {
         let mut batch = Vec::new();
         let mut steps = 0;
@@ -144,6 +145,7 @@ fn ranking(args: &BufferBenchArgs, episodes: &[Episode]) -> anyhow::Result<()> {
             std::hint::black_box(table.sample(args.bc_batch, seed)?);
         }
         sample_s.push(start.elapsed().as_secs_f64());
+        progress::set(update as u64 + 1, format!("{} rows", table.rows()));
     }
     table.check_invariants().map_err(|e| anyhow::anyhow!(e))?;
     insert_s.sort_by(f64::total_cmp);

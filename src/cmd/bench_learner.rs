@@ -17,7 +17,7 @@ use headstart_policy::{ModelSpec, Network, Params};
 use rand::Rng;
 use rand_pcg::Pcg64;
 
-use super::bad_input;
+use super::{bad_input, progress};
 
 #[derive(Args, Debug)]
 pub struct LearnerBenchArgs {
@@ -59,18 +59,29 @@ fn summary(mut ms: Vec<f64>) -> serde_json::Value {
 }
 
 fn time<F: FnMut() -> anyhow::Result<()>>(
+    what: &str,
     warmup: usize,
     iters: usize,
     mut f: F,
 ) -> anyhow::Result<Vec<f64>> {
-    for _ in 0..warmup {
+    let _bar = progress::start(
+        &format!("bench learner: {what}"),
+        (warmup + iters) as u64,
+        "iters",
+    );
+    for done in 0..warmup {
         f()?;
+        progress::set(done as u64 + 1, "warm-up");
     }
     let mut out = Vec::with_capacity(iters);
-    for _ in 0..iters {
+    for done in 0..iters {
         let t = Instant::now();
         f()?;
         out.push(t.elapsed().as_secs_f64() * 1e3);
+        progress::set(
+            (warmup + done) as u64 + 1,
+            format!("last {:.1} ms", out[done]),
+        );
     }
     Ok(out)
 }
@@ -121,7 +132,7 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
     let mut learner = Learner::new(config, &device)?;
 
     let rollout = synthetic_rollout(&mut rng, 2048);
-    let ppo = time(2, args.ppo_iters, || {
+    let ppo = time("PPO update", 2, args.ppo_iters, || {
         learner.ppo_update(&rollout)?;
         Ok(())
     })?;
@@ -130,7 +141,7 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
     let obs: Vec<u8> = (0..rows * 147).map(|_| rng.random_range(0..11u8)).collect();
     let actions: Vec<u8> = (0..rows).map(|_| rng.random_range(0..7u8)).collect();
     let mut demos = DemoRows::new(147, obs, actions)?;
-    let bc = time(20, args.bc_iters, || {
+    let bc = time("BC step", 20, args.bc_iters, || {
         learner.bc_step(&mut demos)?;
         Ok(())
     })?;
@@ -143,7 +154,7 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
             .map(|_| rng.random_range(0..=255u8))
             .collect();
         let x = net.obs_tensor(&obs)?;
-        let times = time(1, args.impala_iters, || {
+        let times = time("IMPALA forward+backward", 1, args.impala_iters, || {
             let out = net.forward(&x)?;
             let loss = (out.logits.sum_all()? + out.values.sum_all()?)?;
             let grads = loss.backward()?;

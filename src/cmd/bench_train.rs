@@ -22,7 +22,7 @@ use anyhow::Context;
 use clap::Args;
 use serde_json::{Value, json};
 
-use super::bad_input;
+use super::{bad_input, progress};
 use runs::{finish_pair, run_ours, run_torch};
 use stats::{load_average, summarize};
 
@@ -84,6 +84,11 @@ pub fn bench(args: TrainBenchArgs) -> anyhow::Result<()> {
     let mut rows = Vec::new();
     let mut ratios = Vec::new();
     let mut curves = Vec::new();
+    // Processes per round: ours and torch on the default job, torch MN12S10 once, ours per
+    // actor count.
+    let torch = usize::from(!args.skip_torch);
+    let per_round = usize::from(!args.skip_default) * (1 + torch) + torch + args.actors.len();
+    let _bar = progress::start("bench train", (per_round * args.rounds) as u64, "runs");
     for round in 0..args.rounds {
         let out = if args.rounds == 1 {
             args.out.clone()

@@ -2,6 +2,7 @@
 //! expert bot or a random policy, import the paper's `.npy` buffers, replay-verify them,
 //! print the paper's buffer table, and export back to the paper's layout.
 
+mod card;
 pub mod client;
 mod export;
 mod generate;

@@ -14,7 +14,7 @@ use clap::Args;
 
 use super::bad_input;
 
-pub use chart::{PALETTE, write_chart, write_curve};
+pub use chart::{PALETTE, write_bars, write_chart, write_curve};
 
 #[derive(Args, Debug)]
 pub struct PlotArgs {

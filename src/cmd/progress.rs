@@ -1,5 +1,5 @@
 //! Progress of long commands (`train`, `collect`, `sweep`, `demos generate`, `demos
-//! verify`): on a terminal, one bar on stderr with position, rate and ETA, the command's
+//! verify`, `bench learner`, `bench train`, `bench buffer`): on a terminal, one bar on stderr with position, rate and ETA, the command's
 //! progress lines printed above it; elsewhere (CI, `docker logs`, a pipe) no bar, the same
 //! lines one by one. The JSON lines on stdout are the same either way.
 //!
@@ -54,6 +54,14 @@ impl Drop for Progress {
 pub fn set(position: u64, message: impl Into<String>) {
     if let Some(bar) = BAR.lock().expect("progress lock").as_ref() {
         bar.set_position(position.min(bar.length().unwrap_or(u64::MAX)));
+        bar.set_message(message.into());
+    }
+}
+
+/// Moves the bar (if one is shown) one step on, with `message` beside it.
+pub fn advance(message: impl Into<String>) {
+    if let Some(bar) = BAR.lock().expect("progress lock").as_ref() {
+        bar.inc(1);
         bar.set_message(message.into());
     }
 }

@@ -11,6 +11,7 @@ use serde_json::{Value, json};
 use super::TrainBenchArgs;
 use super::stats::{measure, merge, ratio, read_series};
 use crate::cmd::plot::{self, XAxis};
+use crate::cmd::progress;
 
 /// One measured run, as printed in `rows`.
 pub(super) struct RunRow {
@@ -65,7 +66,7 @@ fn run_logged(
     name: &str,
     what: &str,
 ) -> anyhow::Result<(std::process::Output, f64)> {
-    eprintln!("[bench train] {name}: {command:?}");
+    progress::say(format!("[bench train] {name}: {command:?}"));
     let log = args.out.join(format!("{name}.stderr.log"));
     let stderr_log =
         std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
@@ -76,6 +77,7 @@ fn run_logged(
         .output()
         .with_context(|| format!("running {:?}", command.get_program()))?;
     let command_s = started.elapsed().as_secs_f64();
+    progress::advance(format!("{name} took {command_s:.0} s"));
     if !output.status.success() {
         anyhow::bail!(
             "{name}: {what} failed ({}); see {}",

@@ -1,6 +1,6 @@
 //! `demos stats`: the paper's buffer table for one dataset.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::Args;
 use headstart_proto::dataset::compute_stats;
@@ -23,6 +23,12 @@ pub struct StatsArgs {
     /// level, mean (s,a) per trajectory, mean return, (s,a) rows), to hold beside its Table.
     #[arg(long, conflicts_with_all = ["json", "server"])]
     pub paper_table: bool,
+    /// Write a dataset card to publish beside the file: `<stem>.md` (provenance, format,
+    /// levels, the paper's quality table) and `<stem>-lengths.png` (length histogram), into
+    /// DIR (default: the dataset's own directory).
+    #[arg(long, value_name = "DIR", num_args = 0..=1, default_missing_value = "",
+          conflicts_with_all = ["json", "server", "paper_table"])]
+    pub markdown: Option<PathBuf>,
 }
 
 pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
@@ -32,6 +38,27 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
         (None, None) => unreachable!("clap requires FILE unless --server is given"),
     };
     let reader = open_dataset(file)?;
+    if let Some(dir) = &args.markdown {
+        let dir = match dir.as_os_str().is_empty() {
+            true => file.parent().map(Path::to_path_buf).unwrap_or_default(),
+            false => dir.clone(),
+        };
+        let dir = if dir.as_os_str().is_empty() {
+            PathBuf::from(".")
+        } else {
+            dir
+        };
+        let card = super::card::write(file, &reader, &dir)?;
+        println!(
+            "{}",
+            json!({
+                "event": "dataset_card",
+                "markdown": card.markdown.display().to_string(),
+                "histogram": card.histogram.display().to_string(),
+            })
+        );
+        return Ok(());
+    }
     let stats = compute_stats(
         reader.episode_lengths(),
         reader.level_seeds(),

@@ -58,6 +58,7 @@ fn demos_generate_verify_stats_export() {
         server: None,
         json: true,
         paper_table: false,
+        markdown: None,
     }))
     .unwrap();
     run(DemosCommand::Stats(StatsArgs {
@@ -65,8 +66,38 @@ fn demos_generate_verify_stats_export() {
         server: None,
         json: false,
         paper_table: true,
+        markdown: None,
     }))
     .unwrap();
+    // The dataset card: its hash is the file's, its quality row the stats', the PNG a PNG.
+    let card_dir = temp_dir().join("card");
+    run(DemosCommand::Stats(StatsArgs {
+        file: Some(out.clone()),
+        server: None,
+        json: false,
+        paper_table: false,
+        markdown: Some(card_dir.clone()),
+    }))
+    .unwrap();
+    let card = std::fs::read_to_string(card_dir.join("generated.md")).unwrap();
+    let sha256 = {
+        use sha2::Digest;
+        hex::encode(sha2::Sha256::digest(std::fs::read(&out).unwrap()))
+    };
+    assert!(card.contains(&sha256), "{card}");
+    let stats = headstart_proto::dataset::compute_stats(
+        reader.episode_lengths(),
+        reader.level_seeds(),
+        reader.returns(),
+    );
+    let row = format!(
+        "| {} | {:.2} | {:.2} | {:.3} |",
+        stats.levels, stats.trajectories_per_level, stats.mean_length, stats.mean_return
+    );
+    assert!(card.contains(&row), "{row} not in {card}");
+    assert!(card.contains("![episode lengths](generated-lengths.png)"));
+    let png = std::fs::read(card_dir.join("generated-lengths.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     let npy = temp_dir().join("generated.npy");
     run(DemosCommand::Export(ExportArgs {
         file: out.clone(),
@@ -156,6 +187,7 @@ fn demos_bad_input_exits_with_code_2() {
         server: None,
         json: false,
         paper_table: false,
+        markdown: None,
     }))
     .unwrap_err();
     assert!(

@@ -93,6 +93,63 @@ fn draw_lines(
     Ok(())
 }
 
+/// A bar chart of counts (one bar per labelled bin, e.g. episode-length ranges) as a PNG.
+pub fn write_bars(
+    bars: &[(String, u64)],
+    x_label: &str,
+    y_label: &str,
+    title: &str,
+    path: &Path,
+) -> anyhow::Result<()> {
+    let highest = bars.iter().map(|bar| bar.1).max().unwrap_or(0).max(1);
+    let slots = bars.len().max(1);
+    let root = BitMapBackend::new(path, (800, 400)).into_drawing_area();
+    root.fill(&WHITE).map_err(plot_error)?;
+    // Segmented x: each bin is a slot whose label sits at its centre (a segmented
+    // `0..n` has n + 1 slots, its end included).
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(
+            (0..slots - 1).into_segmented(),
+            0..highest + highest / 10 + 1,
+        )
+        .map_err(plot_error)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(slots)
+        .x_label_formatter(&|value| match value {
+            SegmentValue::CenterOf(index) => bars
+                .get(*index)
+                .map(|bar| bar.0.clone())
+                .unwrap_or_default(),
+            _ => String::new(),
+        })
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .draw()
+        .map_err(plot_error)?;
+    chart
+        .draw_series(bars.iter().enumerate().map(|(index, bar)| {
+            let mut rect = Rectangle::new(
+                [
+                    (SegmentValue::Exact(index), 0),
+                    (SegmentValue::Exact(index + 1), bar.1),
+                ],
+                PALETTE[0].filled(),
+            );
+            // A small gap between neighbouring bars.
+            rect.set_margin(0, 0, 4, 4);
+            rect
+        }))
+        .map_err(plot_error)?;
+    root.present().map_err(plot_error)?;
+    Ok(())
+}
+
 fn plot_error<E: std::fmt::Display>(error: E) -> anyhow::Error {
-    anyhow::anyhow!("drawing the curve: {error}")
+    anyhow::anyhow!("drawing a chart: {error}")
 }
