@@ -8,6 +8,11 @@
 # HEADSTART_OVERRIDES). Each role's config file or command line is planned from them by
 # `headstart plan`, the same planner `headstart train` starts its roles with, so every key
 # reaches its role here as it does there, and a key no role can take is refused.
+#
+# TLS (deploy/README.md): HEADSTART_TLS_CERT + HEADSTART_TLS_KEY (+ HEADSTART_TLS_CLIENT_CA
+# for mutual TLS) become the buffer server's --tls-* flags; HEADSTART_TLS_CA,
+# HEADSTART_TLS_DOMAIN, HEADSTART_TLS_CLIENT_CERT and HEADSTART_TLS_CLIENT_KEY reach every
+# client role's line through `headstart plan`, which reads them.
 set -euo pipefail
 
 CONFIG=${HEADSTART_CONFIG:-/etc/headstart/headstart.toml}
@@ -94,6 +99,9 @@ buffer-server)
         --config "$server_config")
     [[ -n ${HEADSTART_SHM:-} ]] && args+=(--shm "$HEADSTART_SHM")
     [[ -n ${HEADSTART_METRICS:-} ]] && args+=(--metrics "$HEADSTART_METRICS")
+    [[ -n ${HEADSTART_TLS_CERT:-} ]] && args+=(--tls-cert "$HEADSTART_TLS_CERT")
+    [[ -n ${HEADSTART_TLS_KEY:-} ]] && args+=(--tls-key "$HEADSTART_TLS_KEY")
+    [[ -n ${HEADSTART_TLS_CLIENT_CA:-} ]] && args+=(--tls-client-ca "$HEADSTART_TLS_CLIENT_CA")
     exec "$BIN" buffer-server "${args[@]}" "$@"
     ;;
 learner)
@@ -125,8 +133,12 @@ actor | evaluator)
     exec "$BIN" "${planned[@]}" "$@"
     ;;
 probe)
-    # Healthcheck: exit 0 when the buffer server answers.
-    exec "$BIN" status --server "${HEADSTART_PROBE_SERVER:-grpc://127.0.0.1:50051}" --json "$@"
+    # Healthcheck: exit 0 when the buffer server answers. A server with a certificate serves
+    # only TLS: the probe then checks it against HEADSTART_TLS_CA (read by `status` itself),
+    # so the certificate must hold 127.0.0.1 or HEADSTART_TLS_DOMAIN one of its names.
+    scheme=grpc
+    [[ -n ${HEADSTART_TLS_CERT:-} ]] && scheme=grpcs
+    exec "$BIN" status --server "${HEADSTART_PROBE_SERVER:-$scheme://127.0.0.1:50051}" --json "$@"
     ;;
 *)
     exec "$BIN" "$role" "$@"

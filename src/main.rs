@@ -32,6 +32,8 @@ enum Command {
     Bench(cmd::bench::BenchCommand),
     /// The buffer server: rollout queue, RAPID-ranked demos table, weights broadcast.
     BufferServer(cmd::buffer_server::BufferServerArgs),
+    /// A self-signed CA and a server certificate it signs (plus a client one), for TLS.
+    Certs(cmd::certs::CertsArgs),
     /// Check run configs (`configs/*.toml`) and print them resolved, one JSON line each.
     CheckConfig(cmd::check_config::CheckConfigArgs),
     /// Demonstration datasets: generate, import-npy, verify, stats, export.
@@ -68,6 +70,7 @@ fn main() -> ExitCode {
         Command::Actor(args) => cmd::actor::run(args),
         Command::Bench(command) => cmd::bench::run(command),
         Command::BufferServer(args) => cmd::buffer_server::run(args),
+        Command::Certs(args) => cmd::certs::run(args),
         Command::CheckConfig(args) => cmd::check_config::run(args),
         Command::Demos(command) => cmd::demos::run(command),
         Command::Learner(args) => cmd::learner::run(args),

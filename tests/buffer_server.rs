@@ -251,9 +251,10 @@ fn kill_9_mid_stream_loses_nothing_acknowledged() {
                 let grpc = grpc.clone();
                 let tx = tx.clone();
                 tokio::spawn(async move {
-                    let mut client = headstart_buffer_server::client::connect(&grpc, None)
-                        .await
-                        .unwrap();
+                    let mut client =
+                        headstart_buffer_server::client::connect(&grpc, &Default::default())
+                            .await
+                            .unwrap();
                     for call in 0.. {
                         let level = round * 1_000_000 + writer * 100_000 + call;
                         let episode = demo(level, 1 + (call % 20) as usize);
@@ -297,7 +298,7 @@ fn kill_9_mid_stream_loses_nothing_acknowledged() {
     let server = Server::start(&data, &extra);
     let grpc = server.grpc();
     let stored: Vec<u64> = runtime.block_on(async {
-        let mut client = headstart_buffer_server::client::connect(&grpc, None)
+        let mut client = headstart_buffer_server::client::connect(&grpc, &Default::default())
             .await
             .unwrap();
         let mut stream = client
@@ -475,7 +476,7 @@ fn weights_reach_a_local_actor_over_shm() {
         let mut actor_side = AnySubscriber::bind(&format!("shm://{name}").parse().unwrap())
             .await
             .unwrap();
-        let mut client = headstart_buffer_server::client::connect(&grpc, None)
+        let mut client = headstart_buffer_server::client::connect(&grpc, &Default::default())
             .await
             .unwrap();
         // The gRPC stream only registers the actor; it carries no messages.
@@ -602,7 +603,7 @@ fn demos_that_do_not_replay_on_their_level_are_refused() {
     let runtime = tokio::runtime::Runtime::new().unwrap();
     let submit = |grpc: &str, episodes: Vec<Episode>| {
         runtime.block_on(async {
-            let mut client = headstart_buffer_server::client::connect(grpc, None)
+            let mut client = headstart_buffer_server::client::connect(grpc, &Default::default())
                 .await
                 .unwrap();
             client.submit_demos(tokio_stream::iter(episodes)).await

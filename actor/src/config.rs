@@ -29,14 +29,14 @@ pub enum Role {
     },
 }
 
-pub use headstart_proto::client::Backoff;
+pub use headstart_proto::client::{Backoff, ClientOptions};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct ActorConfig {
     /// `grpc://HOST:PORT` of the buffer server.
     pub server: String,
-    /// Bearer token for write calls, when the server wants one.
-    pub token: Option<String>,
+    /// Bearer token for write calls, when the server wants one, and TLS settings.
+    pub client: ClientOptions,
     /// Send episodes and rollout chunks over the buffer server's shared-memory uplink
     /// (`buffer-server --shm NAME`, same host) instead of SubmitEpisodes/SubmitRollouts;
     /// connecting, heartbeats (which carry the uplink's acknowledgements) and weights stay
@@ -71,7 +71,7 @@ impl ActorConfig {
     pub fn rollout(server: &str, task: &str, num_envs: usize, actor_id: u32, seed: u64) -> Self {
         Self {
             server: server.to_owned(),
-            token: None,
+            client: ClientOptions::default(),
             shm: None,
             task: task.to_owned(),
             num_envs,

@@ -227,7 +227,7 @@ async fn session(
     state: &mut State,
 ) -> Result<Exit, ActorError> {
     let client = tokio::select! {
-        client = connect(&config.server, config.token.as_deref()) => client,
+        client = connect(&config.server, &config.client) => client,
         _ = shutdown.cancelled() => return Ok(Exit::Done),
     };
     let client = match client {

@@ -12,6 +12,7 @@ use headstart_proto::{FILE_DESCRIPTOR_SET, MAX_MESSAGE_BYTES};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 use tonic::service::interceptor::InterceptedService;
+use tonic::transport::{Certificate, Identity, ServerTlsConfig};
 
 use crate::config::ServerConfig;
 use crate::persist::PersistError;
@@ -28,6 +29,55 @@ pub struct ServerOptions {
     pub shm: Option<String>,
     /// Replays every offline demonstration before it is accepted (None: not replayed).
     pub verifier: Option<std::sync::Arc<dyn crate::verify::DemoVerifier>>,
+    /// Serve TLS only, with this identity (None: plain text).
+    pub tls: Option<ServerTls>,
+}
+
+/// The server's TLS identity (PEM), and the CA whose certificates clients must present
+/// (mutual TLS) when one is given. It covers every service on the port: the buffer
+/// server's, health and reflection.
+#[derive(Clone, PartialEq, Eq)]
+pub struct ServerTls {
+    pub cert_pem: Vec<u8>,
+    pub key_pem: Vec<u8>,
+    pub client_ca_pem: Option<Vec<u8>>,
+}
+
+/// Never the key: options get logged.
+impl std::fmt::Debug for ServerTls {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ServerTls")
+            .field("cert_pem_bytes", &self.cert_pem.len())
+            .field("mutual", &self.client_ca_pem.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+impl ServerTls {
+    /// tonic's config, checked now (a key that does not match its certificate, a file that
+    /// does not parse) rather than when the first client connects.
+    fn config(&self) -> Result<ServerTlsConfig, ServerError> {
+        let mut config =
+            ServerTlsConfig::new().identity(Identity::from_pem(&self.cert_pem, &self.key_pem));
+        if let Some(ca) = &self.client_ca_pem {
+            config = config.client_ca_root(Certificate::from_pem(ca));
+        }
+        tonic::transport::Server::builder()
+            .tls_config(config.clone())
+            .map_err(|e| ServerError::Tls(causes(&e)))?;
+        Ok(config)
+    }
+}
+
+/// `error` and its causes, `: `-separated (tonic's own message is only "transport error").
+fn causes(error: &(dyn std::error::Error + 'static)) -> String {
+    let mut parts = vec![error.to_string()];
+    let mut next = error.source();
+    while let Some(cause) = next {
+        parts.push(cause.to_string());
+        next = cause.source();
+    }
+    parts.join(": ")
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -40,6 +90,8 @@ pub enum ServerError {
     Transport(#[from] tonic::transport::Error),
     #[error("reflection: {0}")]
     Reflection(#[from] tonic_reflection::server::Error),
+    #[error("TLS identity (--tls-cert, --tls-key, --tls-client-ca): {0}")]
+    Tls(String),
     #[error("startup task failed: {0}")]
     Join(#[from] tokio::task::JoinError),
 }
@@ -49,6 +101,7 @@ pub struct Ready {
     pub shared: Arc<Shared>,
     pub recovery: Recovery,
     shm: Option<headstart_transport::AnySubscriber>,
+    tls: Option<ServerTlsConfig>,
 }
 
 /// Opens the data directory (snapshot + log replay) and binds the shm uplink.
@@ -56,6 +109,7 @@ pub async fn prepare(
     options: &ServerOptions,
     shutdown: CancellationToken,
 ) -> Result<Ready, ServerError> {
+    let tls = options.tls.as_ref().map(ServerTls::config).transpose()?;
     let dir = options.data_dir.clone();
     let config = options.config.clone();
     let (store, recovery) = tokio::task::spawn_blocking(move || {
@@ -78,12 +132,15 @@ pub async fn prepare(
         shared,
         recovery,
         shm,
+        tls,
     })
 }
 
 /// Serves on `listener` until `shutdown` is cancelled, then writes a final snapshot.
 pub async fn serve(ready: Ready, listener: TcpListener) -> Result<(), ServerError> {
-    let Ready { shared, shm, .. } = ready;
+    let Ready {
+        shared, shm, tls, ..
+    } = ready;
     let shutdown = shared.shutdown.clone();
     let mut tasks = tokio::task::JoinSet::new();
     if let Some(subscriber) = shm {
@@ -116,7 +173,11 @@ pub async fn serve(ready: Ready, listener: TcpListener) -> Result<(), ServerErro
         service,
         crate::auth::interceptor(shared.config.auth_token.clone()),
     );
-    let served = tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(tls) = tls {
+        builder = builder.tls_config(tls)?;
+    }
+    let served = builder
         .add_service(health)
         .add_service(reflection)
         .add_service(service)

@@ -1,18 +1,36 @@
-//! Connecting to a buffer server (the one client every role uses): `grpc://host:port` (or `host:port`, `http://host:port`)
-//! with the 64 MiB message limits on both directions, and an optional bearer token; which
-//! failed calls are worth retrying ([`retryable`]) and how long to wait between attempts
-//! ([`Backoff`]).
+//! Connecting to a buffer server (the one client every role uses): `grpc://host:port` (or
+//! `host:port`, `http://host:port`) in plain text, `grpcs://host:port` (or `https://`) over
+//! TLS, with the 64 MiB message limits on both directions and an optional bearer token
+//! ([`ClientOptions`]); which failed calls are worth retrying ([`retryable`]) and how long
+//! to wait between attempts ([`Backoff`]).
+//!
+//! TLS is on when the address says `grpcs://` or when [`ClientOptions::tls`] is set (a
+//! `grpc://` address with a CA given still speaks TLS: the CA is only there for it). The
+//! server's certificate must chain to the given CA, else to the system's roots, and be valid
+//! for [`ClientTls::domain`], else for the address's host (a DNS name or an IP address).
+
+mod tls;
 
 use std::time::Duration;
 
 use crate::MAX_MESSAGE_BYTES;
 use crate::v1::buffer_server_client::BufferServerClient;
+pub use tls::ClientTls;
 use tonic::metadata::AsciiMetadataValue;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
 
 /// A client whose calls carry the token (when one is given).
 pub type Client = BufferServerClient<InterceptedService<Channel, TokenInterceptor>>;
+
+/// How a role connects: its token and its TLS settings (both optional).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ClientOptions {
+    /// Sent as `authorization: Bearer <token>` on every call.
+    pub token: Option<String>,
+    /// With it the client speaks TLS whatever the address's scheme.
+    pub tls: Option<ClientTls>,
+}
 
 /// Adds `authorization: Bearer <token>` to every call.
 #[derive(Debug, Clone)]
@@ -34,42 +52,71 @@ impl tonic::service::Interceptor for TokenInterceptor {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
-    #[error("bad server address {0:?}: expected grpc://HOST:PORT")]
+    #[error("bad server address {0:?}: expected grpc://HOST:PORT or grpcs://HOST:PORT")]
     Address(String),
     #[error("bad token: {0}")]
     Token(String),
-    #[error("cannot connect to {address}: {source}")]
-    Connect {
-        address: String,
-        source: tonic::transport::Error,
-    },
+    /// The TLS settings cannot be used (a CA, certificate or key that does not parse).
+    #[error("TLS settings for {address}: {reason}")]
+    Tls { address: String, reason: String },
+    /// The server's certificate does not chain to a trusted CA or is not valid for the
+    /// name checked: retrying cannot help.
+    #[error(
+        "cannot connect to {address}: the server's TLS certificate is not trusted ({reason}); \
+         check --tls-ca (the CA that signed it) and --tls-domain (a name it holds)"
+    )]
+    Untrusted { address: String, reason: String },
+    /// The server is not there (or not yet): worth retrying.
+    #[error("cannot connect to {address}: {reason}")]
+    Connect { address: String, reason: String },
 }
 
-/// `grpc://host:port` -> `http://host:port`.
+/// Whether `address` asks for TLS by its scheme (`grpcs://`, `https://`).
+pub fn tls_scheme(address: &str) -> bool {
+    address.starts_with("grpcs://") || address.starts_with("https://")
+}
+
+/// `grpc://host:port` -> `http://host:port`; `grpcs://host:port` -> `https://host:port`.
 pub fn endpoint_uri(address: &str) -> Result<String, ClientError> {
-    let rest = address
-        .strip_prefix("grpc://")
-        .or_else(|| address.strip_prefix("http://"))
+    let rest = ["grpc://", "http://", "grpcs://", "https://"]
+        .iter()
+        .find_map(|scheme| address.strip_prefix(scheme))
         .unwrap_or(address);
     if rest.is_empty() || rest.contains('/') || !rest.contains(':') {
         return Err(ClientError::Address(address.to_owned()));
     }
-    Ok(format!("http://{rest}"))
+    let scheme = if tls_scheme(address) { "https" } else { "http" };
+    Ok(format!("{scheme}://{rest}"))
 }
 
 /// Connects to `address`.
-pub async fn connect(address: &str, token: Option<&str>) -> Result<Client, ClientError> {
-    let uri = endpoint_uri(address)?;
-    let endpoint =
+pub async fn connect(address: &str, options: &ClientOptions) -> Result<Client, ClientError> {
+    let mut uri = endpoint_uri(address)?;
+    let tls = match &options.tls {
+        Some(tls) => Some(tls.clone()),
+        None if tls_scheme(address) => Some(ClientTls::default()),
+        None => None,
+    };
+    if tls.is_some() && !tls_scheme(address) {
+        uri = uri.replacen("http://", "https://", 1);
+    }
+    let mut endpoint =
         Endpoint::from_shared(uri).map_err(|_| ClientError::Address(address.to_owned()))?;
+    if let Some(tls) = &tls {
+        endpoint = endpoint
+            .tls_config(tls.config())
+            .map_err(|e| ClientError::Tls {
+                address: address.to_owned(),
+                reason: tls::causes(&e),
+            })?;
+    }
     let channel = endpoint
         .connect()
         .await
-        .map_err(|source| ClientError::Connect {
-            address: address.to_owned(),
-            source,
-        })?;
-    let token = token
+        .map_err(|e| tls::connect_error(address, &e))?;
+    let token = options
+        .token
+        .as_deref()
         .map(|t| {
             format!("Bearer {t}")
                 .parse::<AsciiMetadataValue>()

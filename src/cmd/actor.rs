@@ -90,6 +90,8 @@ pub struct ActorArgs {
     /// The server's bearer token, when it has one.
     #[command(flatten)]
     pub token: crate::cmd::TokenArgs,
+    #[command(flatten)]
+    pub tls: crate::cmd::TlsArgs,
 }
 
 pub(crate) fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
@@ -101,7 +103,7 @@ pub(crate) fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
         args.seed,
     );
     config.first_slot = args.first_slot;
-    config.token = args.token.resolve()?;
+    config.client = args.tls.options(&args.token)?;
     config.shm = args.shm.clone();
     config.train_levels = super::parse_levels("--train-levels", &args.train_levels)?;
     config.rng = args

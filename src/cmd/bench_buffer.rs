@@ -187,6 +187,7 @@ async fn ingest(args: &BufferBenchArgs, episodes: Vec<Episode>) -> anyhow::Resul
         config,
         shm: (args.via == Via::Shm).then(|| shm_name.clone()),
         verifier: None,
+        tls: None,
     };
     let shutdown = CancellationToken::new();
     let ready = server::prepare(&options, shutdown.clone()).await?;
@@ -206,7 +207,9 @@ async fn ingest(args: &BufferBenchArgs, episodes: Vec<Episode>) -> anyhow::Resul
     let mut clients = Vec::new();
     for actor in 0..args.actors {
         clients.push(match args.via {
-            Via::Grpc => Sender::Grpc(headstart_buffer_server::client::connect(&grpc, None).await?),
+            Via::Grpc => Sender::Grpc(
+                headstart_buffer_server::client::connect(&grpc, &Default::default()).await?,
+            ),
             Via::Shm => {
                 let address: Address = format!("shm://{shm_name}").parse()?;
                 Sender::Shm(AnyPublisher::connect(&address, &format!("actor-{actor}")).await?)

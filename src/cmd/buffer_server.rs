@@ -1,7 +1,8 @@
 //! `headstart buffer-server`: the rendezvous of actors and learner (buffer-server crate).
 //!
 //! Prints one JSON line `{"event":"ready","address":"127.0.0.1:PORT",...}` on stdout once
-//! it serves (so `--listen 127.0.0.1:0` works for tests), and `{"event":"stopped"}` after
+//! it serves (so `--listen 127.0.0.1:0` works for tests; its `grpc` is `grpcs://...` when
+//! it serves TLS), and `{"event":"stopped"}` after
 //! a clean shutdown (SIGINT/SIGTERM), which writes a final snapshot. Offline demos are
 //! replayed on their levels before they are accepted (`--verify-demos`, [`verifier`]).
 
@@ -47,6 +48,9 @@ pub struct BufferServerArgs {
     /// The token every call but Stats needs (overrides `auth_token` of the config).
     #[command(flatten)]
     pub token: crate::cmd::TokenArgs,
+    /// TLS: with --tls-cert and --tls-key every service on --listen speaks only TLS.
+    #[command(flatten)]
+    pub tls: crate::cmd::ServerTlsArgs,
 }
 
 pub fn run(args: BufferServerArgs) -> anyhow::Result<()> {
@@ -66,20 +70,24 @@ pub fn run(args: BufferServerArgs) -> anyhow::Result<()> {
     {
         return Err(bad_input(format!("--shm {name:?}: expected a plain name")));
     }
+    let tls = args.tls.resolve()?;
     let runtime = tokio::runtime::Runtime::new().context("starting the tokio runtime")?;
-    runtime.block_on(serve(args, config, listen))
+    runtime.block_on(serve(args, config, listen, tls))
 }
 
 async fn serve(
     args: BufferServerArgs,
     config: ServerConfig,
     listen: SocketAddr,
+    tls: Option<server::ServerTls>,
 ) -> anyhow::Result<()> {
     if let Some(addr) = args.metrics {
         server::install_metrics(addr).context("starting the metrics endpoint")?;
     }
     let shutdown = CancellationToken::new();
+    let scheme = if tls.is_some() { "grpcs" } else { "grpc" };
     let options = ServerOptions {
+        tls,
         data_dir: args.data_dir.clone(),
         config,
         shm: args.shm.clone(),
@@ -87,9 +95,11 @@ async fn serve(
             .verify_demos
             .then(|| Arc::new(verifier::MiniGridReplay) as Arc<dyn DemoVerifier>),
     };
-    let ready = server::prepare(&options, shutdown.clone())
-        .await
-        .context("restoring the buffer server's state")?;
+    let ready = match server::prepare(&options, shutdown.clone()).await {
+        Ok(ready) => ready,
+        Err(error @ server::ServerError::Tls(_)) => return Err(bad_input(error.to_string())),
+        Err(error) => return Err(error).context("restoring the buffer server's state"),
+    };
     let listener = tokio::net::TcpListener::bind(listen)
         .await
         .with_context(|| format!("binding {listen}"))?;
@@ -99,7 +109,8 @@ async fn serve(
         json!({
             "event": "ready",
             "address": address.to_string(),
-            "grpc": format!("grpc://{address}"),
+            "grpc": format!("{scheme}://{address}"),
+            "tls": scheme == "grpcs",
             "shm": args.shm.as_ref().map(|n| format!("shm://{n}")),
             "data_dir": args.data_dir.display().to_string(),
             "restored_episodes": ready.recovery.snapshot_episodes,

@@ -77,6 +77,8 @@ pub struct LearnerArgs {
     /// The server's bearer token, when it has one.
     #[command(flatten)]
     pub token: crate::cmd::TokenArgs,
+    #[command(flatten)]
+    pub tls: crate::cmd::TlsArgs,
     /// After pre-training: episodes of the BC-only evaluation on each of --train-levels and
     /// --test-levels, sampled actions (0: none); printed and written to metrics.jsonl as
     /// the `pretrain_eval` row, before the first update's.
@@ -191,7 +193,7 @@ pub(crate) fn service(args: LearnerArgs) -> anyhow::Result<(ServiceConfig, Hooks
     };
     let config = ServiceConfig {
         server: args.server,
-        token: args.token.resolve()?,
+        client: args.tls.options(&args.token)?,
         learner,
         steps_per_update: args.steps_per_update,
         updates: args.updates,

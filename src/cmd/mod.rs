@@ -4,6 +4,8 @@
 use headstart_envs::minigrid::SeedRange;
 use tokio_util::sync::CancellationToken;
 
+pub use tls::{ServerTlsArgs, TlsArgs};
+
 pub mod actor;
 pub mod bench;
 pub mod bench_buffer;
@@ -11,6 +13,7 @@ pub mod bench_learner;
 pub mod bench_train;
 pub mod bench_transport;
 pub mod buffer_server;
+pub mod certs;
 pub mod check_config;
 pub mod collect;
 pub mod demos;
@@ -25,6 +28,7 @@ pub mod plot;
 pub mod progress;
 pub mod status;
 pub mod sweep;
+pub mod tls;
 pub mod train;
 pub mod train_service;
 

@@ -4,7 +4,9 @@
 //! argument per line (readable with bash's `mapfile -t`), without the leading `headstart`.
 //!
 //! The container entrypoint (`deploy/entrypoint.sh`) starts every role from these lines, so
-//! a compose or Swarm service runs each key of its config as `headstart train` would.
+//! a compose or Swarm service runs each key of its config as `headstart train` would. The
+//! clients' TLS flags (`--tls-ca`, ..., or their `HEADSTART_TLS_*` variables) are carried
+//! onto every client role's line.
 
 use std::io::Write;
 
@@ -43,13 +45,16 @@ pub struct PlanArgs {
     /// Rollout actors send over the buffer server's shared-memory uplink of this name.
     #[arg(long, value_name = "NAME")]
     pub shm: Option<String>,
+    /// TLS flags (or `HEADSTART_TLS_CA`, ... variables) every client role's line carries.
+    #[command(flatten)]
+    pub tls: super::TlsArgs,
 }
 
 pub fn run(args: PlanArgs) -> anyhow::Result<()> {
     let (config, _) = resolve::load(&args.inputs)?;
     let grpc = args.server.as_str();
     headstart_proto::client::endpoint_uri(grpc).map_err(|e| bad_input(e.to_string()))?;
-    let line = match args.role {
+    let mut line = match args.role {
         PlanRole::ServerConfig => {
             print!("{}", plan::server_toml(&config));
             return Ok(());
@@ -75,6 +80,9 @@ pub fn run(args: PlanArgs) -> anyhow::Result<()> {
             plan::submit_args(dataset, trajectories, grpc)
         }
     };
+    // Checked here, so a bad file fails the plan rather than the role it is planned for.
+    args.tls.resolve()?;
+    line.extend(args.tls.to_args());
     let mut out = std::io::stdout().lock();
     for arg in line {
         if arg.contains('\n') {

@@ -13,12 +13,14 @@ use super::bad_input;
 
 #[derive(Args, Debug)]
 pub struct StatusArgs {
-    /// Buffer server, `grpc://HOST:PORT` (or `HOST:PORT`).
+    /// Buffer server, `grpc://HOST:PORT` (or `HOST:PORT`; `grpcs://HOST:PORT`: TLS).
     #[arg(long)]
     pub server: String,
     /// One JSON object on stdout instead of a text line.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub tls: crate::cmd::TlsArgs,
 }
 
 /// The fields `status --json` prints (and the train service adds to its metrics rows).
@@ -64,14 +66,16 @@ pub fn run(args: StatusArgs) -> anyhow::Result<()> {
         format!("grpc://{}", args.server)
     };
     client::endpoint_uri(&address).map_err(|e| bad_input(format!("--server: {e}")))?;
+    let options = client::ClientOptions {
+        token: None,
+        tls: args.tls.resolve()?,
+    };
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("starting the tokio runtime")?;
     let stats = runtime.block_on(async {
-        let mut client = client::connect(&address, None)
-            .await
-            .with_context(|| format!("connecting to {address}"))?;
+        let mut client = client::connect(&address, &options).await?;
         fetch(&mut client).await
     })?;
     if args.json {

@@ -46,6 +46,10 @@ pub struct TrainArgs {
     /// Service mode: the buffer server's address (port 0: any free port).
     #[arg(long, default_value = "127.0.0.1:0")]
     pub listen: String,
+    /// Service mode: TLS between the roles (`--tls auto`, or the buffer server's
+    /// --tls-cert/--tls-key and the clients' --tls-ca...).
+    #[command(flatten)]
+    pub tls: super::train_service::tls::ServiceTlsArgs,
     /// Service mode: the actors' uplink for episodes and rollout chunks (every role runs
     /// on this host, so shared memory by default).
     #[arg(long, value_enum, default_value = "shm")]

@@ -22,6 +22,7 @@ mod children;
 pub(crate) mod plan;
 pub(crate) mod resolve;
 mod supervise;
+pub(crate) mod tls;
 
 use std::path::Path;
 
@@ -47,6 +48,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         listen: &args.listen,
         transport: args.transport,
         run_dir: args.run_dir.as_deref(),
+        tls: &args.tls,
     };
     service.run(resolved, Vec::new(), json!({}))?;
     Ok(())
@@ -77,6 +79,7 @@ pub fn collect(args: CollectArgs) -> anyhow::Result<()> {
         listen: &args.listen,
         transport: args.transport,
         run_dir: args.run_dir.as_deref(),
+        tls: &tls::ServiceTlsArgs::default(),
     };
     let outcome = service.run(resolved, thresholds.clone(), provenance)?;
     let made: Vec<&str> = outcome
@@ -104,6 +107,7 @@ struct Service<'a> {
     listen: &'a str,
     transport: TransportArg,
     run_dir: Option<&'a Path>,
+    tls: &'a tls::ServiceTlsArgs,
 }
 
 impl Service<'_> {
@@ -127,6 +131,7 @@ impl Service<'_> {
             std::fs::remove_dir_all(&data_dir)
                 .with_context(|| format!("clearing {}", data_dir.display()))?;
         }
+        let tls = self.tls.plan(&run_dir)?;
         let shm = resolve::uplink_name(self.transport, &run_dir);
         let resolved_path = run_dir.join("config.toml");
         std::fs::write(
@@ -144,6 +149,7 @@ impl Service<'_> {
             shm,
             collect: collect.clone(),
             provenance,
+            tls,
         };
         // One thread: the children's PR_SET_PDEATHSIG follows the thread that spawned them.
         let runtime = tokio::runtime::Builder::new_current_thread()

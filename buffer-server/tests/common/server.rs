@@ -32,6 +32,7 @@ pub async fn start(dir: &Path, config: ServerConfig) -> Running {
         config,
         shm: None,
         verifier: None,
+        tls: None,
     };
     let ready = server::prepare(&options, shutdown.clone()).await.unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

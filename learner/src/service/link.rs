@@ -4,7 +4,7 @@
 use std::future::Future;
 use std::time::Duration;
 
-use headstart_proto::client::{Backoff, Client, ClientError, connect, retryable};
+use headstart_proto::client::{Backoff, Client, ClientError, ClientOptions, connect, retryable};
 use headstart_proto::v1::{StatsReply, StatsRequest};
 use tokio_util::sync::CancellationToken;
 use tonic::Status;
@@ -13,7 +13,7 @@ use super::error::ServiceError;
 
 pub struct Link {
     server: String,
-    token: Option<String>,
+    options: ClientOptions,
     shutdown: CancellationToken,
     pub client: Client,
 }
@@ -22,17 +22,17 @@ impl Link {
     /// Connects, retrying while the server is not up; None on shutdown.
     pub async fn connect(
         server: &str,
-        token: Option<&str>,
+        options: &ClientOptions,
         shutdown: &CancellationToken,
     ) -> Result<Option<Link>, ServiceError> {
         let backoff = Backoff::default();
         let mut delay = backoff.initial;
         loop {
-            match connect(server, token).await {
+            match connect(server, options).await {
                 Ok(client) => {
                     return Ok(Some(Link {
                         server: server.to_owned(),
-                        token: token.map(str::to_owned),
+                        options: options.clone(),
                         shutdown: shutdown.clone(),
                         client,
                     }));
@@ -95,7 +95,7 @@ impl Link {
             _ = tokio::time::sleep(Duration::from_millis(100)) => {}
             _ = self.shutdown.cancelled() => return Ok(false),
         }
-        match Link::connect(&self.server, self.token.as_deref(), &self.shutdown).await? {
+        match Link::connect(&self.server, &self.options, &self.shutdown).await? {
             Some(fresh) => {
                 self.client = fresh.client;
                 Ok(true)

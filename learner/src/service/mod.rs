@@ -58,8 +58,8 @@ use versions::{Run, ensure_served, first_version};
 pub struct ServiceConfig {
     /// `grpc://HOST:PORT` of the buffer server.
     pub server: String,
-    /// Bearer token for the server's write calls.
-    pub token: Option<String>,
+    /// Bearer token for the server's write calls, and TLS settings.
+    pub client: headstart_proto::client::ClientOptions,
     /// The network, PPO and BC settings, and the run seed.
     pub learner: LearnerConfig,
     /// Frames per PPO update over all actors.
@@ -163,8 +163,7 @@ pub async fn run(
                 source,
             })?;
     }
-    let Some(mut link) = Link::connect(&config.server, config.token.as_deref(), &shutdown).await?
-    else {
+    let Some(mut link) = Link::connect(&config.server, &config.client, &shutdown).await? else {
         return Ok(());
     };
     emit(

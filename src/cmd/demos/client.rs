@@ -29,6 +29,8 @@ pub struct SubmitArgs {
     /// The server's bearer token, when it has one.
     #[command(flatten)]
     pub token: crate::cmd::TokenArgs,
+    #[command(flatten)]
+    pub tls: crate::cmd::TlsArgs,
 }
 
 pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
@@ -48,12 +50,8 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     };
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async {
-        let mut client = client::connect(&args.server, args.token.resolve()?.as_deref())
-            .await
-            .map_err(|e| match e {
-                client::ClientError::Connect { .. } => anyhow::Error::new(e),
-                other => bad_input(other.to_string()),
-            })?;
+        let options = args.tls.options(&args.token)?;
+        let mut client = connect(&args.server, &options).await?;
         // A reader thread feeds the stream one episode at a time (bounded: the file can be
         // larger than memory).
         let (tx, rx) = tokio::sync::mpsc::channel::<Episode>(16);
@@ -92,14 +90,26 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     })
 }
 
+/// Connects; a bad address, token or TLS file is bad input, a server that is not there (or
+/// whose certificate is not trusted) is not.
+async fn connect(server: &str, options: &client::ClientOptions) -> anyhow::Result<client::Client> {
+    client::connect(server, options).await.map_err(|e| match e {
+        client::ClientError::Connect { .. } | client::ClientError::Untrusted { .. } => {
+            anyhow::Error::new(e)
+        }
+        other => bad_input(other.to_string()),
+    })
+}
+
 /// `demos stats --server ADDR [--json]`.
-pub fn stats(server: &str, as_json: bool) -> anyhow::Result<()> {
+pub fn stats(server: &str, tls: &crate::cmd::TlsArgs, as_json: bool) -> anyhow::Result<()> {
+    let options = client::ClientOptions {
+        token: None,
+        tls: tls.resolve()?,
+    };
     let runtime = tokio::runtime::Runtime::new()?;
     let reply = runtime.block_on(async {
-        let mut client = client::connect(server, None).await.map_err(|e| match e {
-            client::ClientError::Connect { .. } => anyhow::Error::new(e),
-            other => bad_input(other.to_string()),
-        })?;
+        let mut client = connect(server, &options).await?;
         client
             .stats(StatsRequest {})
             .await

@@ -23,12 +23,15 @@ pub struct StatsArgs {
     /// level, mean (s,a) per trajectory, mean return, (s,a) rows), to hold beside its Table.
     #[arg(long, conflicts_with_all = ["json", "server"])]
     pub paper_table: bool,
+    /// TLS to the --server.
+    #[command(flatten)]
+    pub tls: crate::cmd::TlsArgs,
 }
 
 pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
     let file = match (&args.file, &args.server) {
         (Some(file), _) => file,
-        (None, Some(server)) => return super::client::stats(server, args.json),
+        (None, Some(server)) => return super::client::stats(server, &args.tls, args.json),
         (None, None) => unreachable!("clap requires FILE unless --server is given"),
     };
     let reader = open_dataset(file)?;

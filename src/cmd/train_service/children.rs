@@ -76,6 +76,9 @@ impl Children {
             .stderr(log)
             .process_group(0)
             .kill_on_drop(true);
+        for variable in super::tls::VARIABLES {
+            command.env_remove(variable);
+        }
         // SAFETY: prctl is async-signal-safe and touches no memory of the parent.
         unsafe {
             command.pre_exec(|| {

@@ -44,6 +44,8 @@ pub struct Launch {
     pub collect: Vec<Threshold>,
     /// What each collected dataset's provenance carries beside its threshold and update.
     pub provenance: Value,
+    /// TLS flags of the buffer server and of every client role (empty: plain text).
+    pub tls: super::tls::Planned,
 }
 
 /// What the run reached.
@@ -129,12 +131,13 @@ fn spawn_server(launch: &Launch, children: &mut Children, listen: &str) -> anyho
     let server_config = launch.run_dir.join("buffer-server.toml");
     std::fs::write(&server_config, plan::server_toml(&launch.config))
         .with_context(|| format!("writing {}", server_config.display()))?;
-    let args = plan::server_args(
+    let mut args = plan::server_args(
         listen,
         &launch.run_dir.join("buffer-data"),
         &server_config,
         launch.shm.as_deref(),
     );
+    args.extend(launch.tls.server.iter().cloned());
     children.spawn(Role::Server, &args)
 }
 
@@ -171,10 +174,9 @@ async fn submit_demos(
     let Some(dataset) = &demos.dataset else {
         return Ok(true);
     };
-    children.spawn(
-        Role::Submit,
-        &plan::submit_args(dataset, demos.trajectories, grpc),
-    )?;
+    let mut args = plan::submit_args(dataset, demos.trajectories, grpc);
+    args.extend(launch.tls.client.iter().cloned());
+    children.spawn(Role::Submit, &args)?;
     loop {
         let event = tokio::select! {
             event = children.next() => event,
@@ -204,6 +206,7 @@ fn spawn_learner(
     fresh: bool,
 ) -> anyhow::Result<u32> {
     let mut args = plan::learner_args(&launch.config, grpc);
+    args.extend(launch.tls.client.iter().cloned());
     args.push("--run-dir".into());
     args.push(launch.run_dir.display().to_string());
     if fresh {
@@ -229,10 +232,11 @@ fn spawn_learner(
     children.spawn(Role::Learner, &args)
 }
 
-/// `host:port` of a `grpc://host:port` address: where a restarted server must listen again
-/// (the roles know only that address).
+/// `host:port` of a `grpc://host:port` (or `grpcs://`) address: where a restarted server
+/// must listen again (the roles know only that address).
 fn listen_address(grpc: &str) -> anyhow::Result<String> {
     grpc.strip_prefix("grpc://")
+        .or_else(|| grpc.strip_prefix("grpcs://"))
         .map(str::to_owned)
         .with_context(|| format!("the buffer server's address {grpc:?} is not grpc://host:port"))
 }
@@ -275,10 +279,9 @@ fn spawn_actor(
     grpc: &str,
     index: usize,
 ) -> anyhow::Result<()> {
-    let pid = children.spawn(
-        Role::Actor(index),
-        &plan::actor_args(&launch.config, grpc, index, launch.shm.as_deref()),
-    )?;
+    let mut args = plan::actor_args(&launch.config, grpc, index, launch.shm.as_deref());
+    args.extend(launch.tls.client.iter().cloned());
+    let pid = children.spawn(Role::Actor(index), &args)?;
     print(&json!({"event": "spawned", "role": "actor", "actor_id": index, "pid": pid}));
     Ok(())
 }
@@ -304,7 +307,11 @@ async fn drive(
     for index in 0..config.actors.count {
         spawn_actor(launch, children, &grpc, index)?;
     }
-    let evaluator_args = plan::evaluator_args(config, &grpc, config.actors.count);
+    let evaluator_args =
+        plan::evaluator_args(config, &grpc, config.actors.count).map(|mut args| {
+            args.extend(launch.tls.client.iter().cloned());
+            args
+        });
     if let Some(args) = &evaluator_args {
         let pid = children.spawn(Role::Evaluator, args)?;
         print(&json!({"event": "spawned", "role": "evaluator", "pid": pid}));
