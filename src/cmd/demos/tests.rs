@@ -58,6 +58,7 @@ fn demos_generate_verify_stats_export() {
         server: None,
         json: true,
         paper_table: false,
+        tls: Default::default(),
     }))
     .unwrap();
     run(DemosCommand::Stats(StatsArgs {
@@ -65,6 +66,7 @@ fn demos_generate_verify_stats_export() {
         server: None,
         json: false,
         paper_table: true,
+        tls: Default::default(),
     }))
     .unwrap();
     let npy = temp_dir().join("generated.npy");
@@ -156,6 +158,7 @@ fn demos_bad_input_exits_with_code_2() {
         server: None,
         json: false,
         paper_table: false,
+        tls: Default::default(),
     }))
     .unwrap_err();
     assert!(
