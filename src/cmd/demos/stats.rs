@@ -29,12 +29,15 @@ pub struct StatsArgs {
     #[arg(long, value_name = "DIR", num_args = 0..=1, default_missing_value = "",
           conflicts_with_all = ["json", "server", "paper_table"])]
     pub markdown: Option<PathBuf>,
+    /// TLS to the --server.
+    #[command(flatten)]
+    pub tls: crate::cmd::TlsArgs,
 }
 
 pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
     let file = match (&args.file, &args.server) {
         (Some(file), _) => file,
-        (None, Some(server)) => return super::client::stats(server, args.json),
+        (None, Some(server)) => return super::client::stats(server, &args.tls, args.json),
         (None, None) => unreachable!("clap requires FILE unless --server is given"),
     };
     let reader = open_dataset(file)?;

@@ -59,6 +59,7 @@ fn demos_generate_verify_stats_export() {
         json: true,
         paper_table: false,
         markdown: None,
+        tls: Default::default(),
     }))
     .unwrap();
     run(DemosCommand::Stats(StatsArgs {
@@ -67,6 +68,7 @@ fn demos_generate_verify_stats_export() {
         json: false,
         paper_table: true,
         markdown: None,
+        tls: Default::default(),
     }))
     .unwrap();
     // The dataset card: its hash is the file's, its quality row the stats', the PNG a PNG.
@@ -77,6 +79,7 @@ fn demos_generate_verify_stats_export() {
         json: false,
         paper_table: false,
         markdown: Some(card_dir.clone()),
+        tls: Default::default(),
     }))
     .unwrap();
     let card = std::fs::read_to_string(card_dir.join("generated.md")).unwrap();
@@ -188,6 +191,7 @@ fn demos_bad_input_exits_with_code_2() {
         json: false,
         paper_table: false,
         markdown: None,
+        tls: Default::default(),
     }))
     .unwrap_err();
     assert!(
