@@ -46,6 +46,11 @@ inputs=()
 [[ -f $CONFIG ]] && inputs+=("$CONFIG")
 inputs+=("${overrides[@]}")
 
+# The bearer token as a file (a Kubernetes or Docker secret): every role that talks to the
+# buffer server (and the server itself) gets `--token-file`; HEADSTART_TOKEN works as well.
+token=()
+[[ -n ${HEADSTART_TOKEN_FILE:-} ]] && token=(--token-file "$HEADSTART_TOKEN_FILE")
+
 # plan ROLE [FLAGS]: sets `planned` to what `headstart plan` plans for ROLE (one line each).
 plan() {
     local role=$1 out
@@ -57,10 +62,25 @@ plan() {
     mapfile -t planned <<<"$out"
 }
 
+# HEADSTART_ACTOR_ID=lease: lease the lowest free id from the buffer server instead (for
+# actors with no ordinal and no shared volume, e.g. a Kubernetes Deployment's pods). The
+# holder is this host's name (the pod name), so a restarted container of the same pod gets
+# its id back; the actor's heartbeats keep the lease, and the server gives the id of a
+# holder silent past its lease timeout to the next one. Ids come from 0 .. max-1, max =
+# HEADSTART_LEASE_MAX, else HEADSTART_ACTORS (dense ids: a sync learner waits for 0..count-1).
+lease_actor_id() {
+    local max=${HEADSTART_LEASE_MAX:-${HEADSTART_ACTORS:-${HEADSTART_MAX_ACTORS:-4096}}}
+    CLAIMED=$("$BIN" lease-id --server "$SERVER" --holder "${HEADSTART_LEASE_HOLDER:-$HOSTNAME}" \
+        --max "$max" --wait-s "${HEADSTART_LEASE_WAIT_S:-300}" "${token[@]}") || {
+        echo "headstart-entrypoint: no actor id leased from $SERVER" >&2
+        exit 1
+    }
+}
+
 # Claim the lowest free actor id: an exclusive flock on $IDS/<id>.lock, held by the actor
 # process itself (fd 9 survives `exec`), so it is released when the actor dies, whether it
 # exits, crashes or its container is killed. Containers of one host share $IDS (a volume).
-# HEADSTART_ACTOR_ID, when numeric (e.g. Swarm's {{.Task.Slot}}), wins.
+# HEADSTART_ACTOR_ID, when numeric (e.g. Swarm's {{.Task.Slot}}) or `lease`, wins.
 claim_actor_id() {
     local ids=${HEADSTART_ID_DIR:-/run/headstart/ids} id
     mkdir -p "$ids"
@@ -91,7 +111,7 @@ buffer-server)
         printf '%s\n' "${planned[@]}" > "$server_config"
     fi
     args=(--listen "${HEADSTART_LISTEN:-0.0.0.0:50051}" --data-dir "${HEADSTART_DATA_DIR:-/data}"
-        --config "$server_config")
+        --config "$server_config" "${token[@]}")
     [[ -n ${HEADSTART_SHM:-} ]] && args+=(--shm "$HEADSTART_SHM")
     [[ -n ${HEADSTART_METRICS:-} ]] && args+=(--metrics "$HEADSTART_METRICS")
     exec "$BIN" buffer-server "${args[@]}" "$@"
@@ -99,11 +119,17 @@ buffer-server)
 learner)
     plan learner
     exec "$BIN" "${planned[@]}" --rollout-timeout-ms "${HEADSTART_ROLLOUT_TIMEOUT_MS:-30000}" \
-        --run-dir "${HEADSTART_RUN_DIR:-/runs/${HEADSTART_RUN_NAME:-compose}}" "$@"
+        --run-dir "${HEADSTART_RUN_DIR:-/runs/${HEADSTART_RUN_NAME:-compose}}" "${token[@]}" "$@"
     ;;
 actor | evaluator)
     CLAIMED=
-    if [[ ${HEADSTART_ACTOR_ID:-} =~ ^[0-9]+$ ]]; then CLAIMED=$HEADSTART_ACTOR_ID; else claim_actor_id; fi
+    if [[ ${HEADSTART_ACTOR_ID:-} =~ ^[0-9]+$ ]]; then
+        CLAIMED=$HEADSTART_ACTOR_ID
+    elif [[ ${HEADSTART_ACTOR_ID:-} == lease ]]; then
+        lease_actor_id
+    else
+        claim_actor_id
+    fi
     if [[ $role == evaluator ]]; then
         # Evaluators take ids (and so slots) after every actor's: the two never collide.
         id=$((${HEADSTART_MAX_ACTORS:-4096} + CLAIMED))
@@ -122,7 +148,7 @@ actor | evaluator)
         [[ ${planned[i]} == --first-slot ]] && first_slot=${planned[i + 1]}
     done
     echo "{\"event\":\"actor_id\",\"role\":\"$role\",\"actor_id\":$id,\"first_slot\":$first_slot,\"host\":\"$HOSTNAME\"}"
-    exec "$BIN" "${planned[@]}" "$@"
+    exec "$BIN" "${planned[@]}" "${token[@]}" "$@"
     ;;
 probe)
     # Healthcheck: exit 0 when the buffer server answers.

@@ -11,6 +11,9 @@ cargo fmt --all -- --check
 python3 scripts/check-refs.py --self-test; python3 scripts/check-refs.py
 cargo build --workspace --all-targets --locked
 
+# The Kubernetes manifests (deploy/k8s), rendered and schema-checked; no cluster needed.
+HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" scripts/k8s-validate.sh
+
 # The docker compose deployment, from the test build's binary, whenever an engine runs:
 # both transports, gRPC between containers, then the shared-memory uplink. Measured on the
 # 2-core machine: compose part 55 s (grpc) and 71 s (shm), plus one image build (~3 min when

@@ -48,6 +48,9 @@ enum Command {
     Eval(cmd::eval::EvalArgs),
     /// The learner role: NextRollout, PPO, BC from the demos table, publish v+1.
     Learner(cmd::learner::LearnerArgs),
+    /// Lease an actor id from the buffer server and print it (actors without an ordinal,
+    /// e.g. a Kubernetes Deployment's pods).
+    LeaseId(cmd::lease_id::LeaseIdArgs),
     /// What one role of a run takes (`--role`): the buffer server's config file or a
     /// role's command line, as `train` plans it (the container entrypoint starts roles so).
     Plan(cmd::plan::PlanArgs),
@@ -71,6 +74,7 @@ fn main() -> ExitCode {
         Command::CheckConfig(args) => cmd::check_config::run(args),
         Command::Demos(command) => cmd::demos::run(command),
         Command::Learner(args) => cmd::learner::run(args),
+        Command::LeaseId(args) => cmd::lease_id::run(args),
         Command::Env(command) => cmd::env::run(command),
         Command::Collect(args) => cmd::collect::run(args),
         Command::Eval(args) => cmd::eval::run(args),

@@ -1,8 +1,8 @@
 //! Optional bearer token. With a token configured, every RPC but `Stats` needs it (health
 //! and reflection are separate services and stay open): the writes, and also the reads that
 //! change state or hand out the run's data: `NextRollout` drains the rollout queue and
-//! commits staged episodes, `Heartbeat` changes the roster, `SampleDemos`, `ExportDemos`
-//! and `WatchWeights` give away the demos and the policy. The interceptor runs on every
+//! commits staged episodes, `Heartbeat` changes the roster, `LeaseActorId` the leases,
+//! `SampleDemos`, `ExportDemos` and `WatchWeights` give away the demos and the policy. The interceptor runs on every
 //! call and records in the request's extensions whether it carried the token; each handler
 //! but `Stats` then requires it ([`require`]).
 

@@ -165,6 +165,10 @@ pub struct ServerConfig {
     pub snapshot_interval_s: u64,
     /// Heartbeats older than this many seconds do not count an actor as alive.
     pub heartbeat_timeout_s: u64,
+    /// A leased actor id (LeaseActorId) whose holder and actor have been silent this many
+    /// seconds goes to the next holder that asks; no lease goes out in the first this many
+    /// seconds after start, while the running actors' heartbeats come back.
+    pub lease_timeout_s: u64,
 }
 
 impl Default for ServerConfig {
@@ -176,6 +180,7 @@ impl Default for ServerConfig {
             auth_token: None,
             snapshot_interval_s: 60,
             heartbeat_timeout_s: 10,
+            lease_timeout_s: 15,
         }
     }
 }
@@ -224,6 +229,9 @@ impl ServerConfig {
             if !w.is_finite() {
                 return Err(format!("demos.{name} must be finite"));
             }
+        }
+        if self.lease_timeout_s == 0 {
+            return Err("lease_timeout_s must be at least 1".into());
         }
         if self.validation.max_episode_steps == 0 {
             return Err("validation.max_episode_steps must be at least 1".into());

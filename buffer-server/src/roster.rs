@@ -33,6 +33,11 @@ impl Roster {
             .count() as u32
     }
 
+    /// When `actor_id` last beat (None: never since this server started).
+    pub fn last_beat(&self, actor_id: u32) -> Option<Instant> {
+        self.actors.get(&actor_id).map(|&(at, _)| at)
+    }
+
     /// Frames of every actor process this server has heard from.
     pub fn frames(&self) -> u64 {
         self.retired_frames + self.actors.values().map(|&(_, f)| f).sum::<u64>()

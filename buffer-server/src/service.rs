@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use futures::Stream;
 use headstart_proto::v1::buffer_server_server::BufferServer;
 use headstart_proto::v1::{
-    DemoBatch, Episode, EpisodeBatch, EvaluationAck, EvaluationReport, ExportDemosRequest,
-    Heartbeat, HeartbeatAck, NextRolloutRequest, ObsDtype, ObsSpec, PublishAck, RolloutBatch,
+    ActorIdLease, DemoBatch, Episode, EpisodeBatch, EvaluationAck, EvaluationReport, ExportDemosRequest,
+    Heartbeat, HeartbeatAck, LeaseActorIdRequest, NextRolloutRequest, ObsDtype, ObsSpec, PublishAck, RolloutBatch,
     RolloutChunk, SampleDemosRequest, SnapshotReply, SnapshotRequest, StatsReply, StatsRequest,
     SubmitAck, WatchWeightsRequest, WeightsChunk,
 };
@@ -23,6 +23,7 @@ use crate::auth;
 use crate::config::{ServerConfig, SyncMode};
 use crate::demos::{DemoTable, InsertOutcome, Origin, TableError, score};
 use crate::error::Error;
+use crate::lease::{LeaseError, Leases};
 use crate::rollouts::RolloutQueue;
 use crate::roster::Roster;
 use crate::store::DemoStore;
@@ -40,6 +41,8 @@ pub struct Shared {
     pub rollouts: RolloutQueue,
     pub weights: WeightsTable,
     actors: Mutex<Roster>,
+    /// Actor ids leased to holders (LeaseActorId); taken before `actors` when both are.
+    leases: Mutex<Leases>,
     /// The last 100 finished online training episodes (`return_mean100`).
     online_returns: Mutex<ReturnWindow>,
     /// The evaluator's report of the newest policy version (ReportEvaluation); not durable:
@@ -57,12 +60,14 @@ pub struct Shared {
 impl Shared {
     pub fn new(config: ServerConfig, store: DemoStore, shutdown: CancellationToken) -> Self {
         let uplink = crate::shm::UplinkLedger::open(store.dir());
+        let leases = Leases::new(Duration::from_secs(config.lease_timeout_s), Instant::now());
         Self {
             rollouts: RolloutQueue::new(config.rollouts.clone()),
             config,
             store,
             weights: WeightsTable::default(),
             actors: Mutex::new(Roster::default()),
+            leases: Mutex::new(leases),
             online_returns: Mutex::new(ReturnWindow::default()),
             latest_evaluation: Mutex::new(None),
             accepted_episodes: AtomicU64::new(0),
@@ -511,6 +516,46 @@ impl BufferServer for BufferService {
             uplink_applied,
             uplink_rejected: uplink_rejected.unwrap_or_default(),
         }))
+    }
+
+    async fn lease_actor_id(
+        &self,
+        request: Request<LeaseActorIdRequest>,
+    ) -> Result<Response<ActorIdLease>, Status> {
+        auth::require(&request)?;
+        let request = request.into_inner();
+        // Just after a start the running actors have not beaten yet: their ids would look
+        // free. Wait until they had a lease timeout to come back.
+        let grace = self
+            .shared
+            .leases
+            .lock()
+            .expect("leases lock")
+            .grace_left(Instant::now());
+        if !grace.is_zero() {
+            tokio::select! {
+                _ = tokio::time::sleep(grace) => {}
+                _ = self.shared.shutdown.cancelled() => {
+                    return Err(Status::unavailable("the buffer server is shutting down"));
+                }
+            }
+        }
+        let mut leases = self.shared.leases.lock().expect("leases lock");
+        let roster = self.shared.actors.lock().expect("actors lock");
+        let granted = leases.grant(&request.holder, request.max, &roster, Instant::now());
+        let timeout_ms = leases.timeout().as_millis() as u64;
+        match granted {
+            Ok(actor_id) => {
+                tracing::info!(actor_id, holder = %request.holder, "actor id leased");
+                Ok(Response::new(ActorIdLease {
+                    actor_id,
+                    timeout_ms,
+                }))
+            }
+            // Transient: a silent holder's id comes free after the timeout.
+            Err(full @ LeaseError::Full { .. }) => Err(Status::unavailable(full.to_string())),
+            Err(bad) => Err(Status::invalid_argument(bad.to_string())),
+        }
     }
 
     async fn report_evaluation(

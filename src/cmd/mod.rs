@@ -20,6 +20,7 @@ pub mod env_procgen;
 pub mod eval;
 pub mod figures;
 pub mod learner;
+pub mod lease_id;
 pub mod plan;
 pub mod plot;
 pub mod progress;
