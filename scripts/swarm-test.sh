@@ -52,7 +52,7 @@ fail() {
     exit 1
 }
 
-created_swarm=0 labels_added=()
+created_swarm=0 had_gwbridge=1 labels_added=() node=
 cleanup() {
     local rc=$? t0=$SECONDS
     step "cleanup: stack rm $stack"
@@ -67,10 +67,13 @@ cleanup() {
     if ((created_swarm)); then
         step "cleanup: leave the swarm this test created"
         docker swarm leave --force >/dev/null 2>&1 || true
+        # `swarm init` made the bridge that connects overlay tasks to the host; leave drops
+        # the ingress network but not it.
+        ((had_gwbridge)) || docker network rm docker_gwbridge >/dev/null 2>&1 || true
     else
         local label
         for label in "${labels_added[@]}"; do
-            docker node update --label-rm "$label" self >/dev/null 2>&1 || true
+            docker node update --label-rm "$label" "$node" >/dev/null 2>&1 || true
         done
     fi
     ((rc == 0)) && step "PASS" || echo "[swarm-test] exit $rc" >&2
@@ -97,6 +100,8 @@ wait_for() {
 }
 
 # --- swarm and node labels ----------------------------------------------------------------
+had_gwbridge=0
+docker network inspect docker_gwbridge >/dev/null 2>&1 && had_gwbridge=1
 case $(docker info --format '{{.Swarm.LocalNodeState}}') in
 inactive)
     step "docker swarm init (one node; left again at the end)"
@@ -111,9 +116,10 @@ active)
     ;;
 *) fail "swarm state $(docker info --format '{{.Swarm.LocalNodeState}}')" ;;
 esac
+node=$(docker info --format '{{.Swarm.NodeID}}')
 for label in headstart.buffer headstart.learner; do
-    if [[ -z $(docker node inspect self --format "{{index .Spec.Labels \"$label\"}}") ]]; then
-        docker node update --label-add "$label=true" self >/dev/null || fail "label the node $label"
+    if [[ -z $(docker node inspect "$node" --format "{{index .Spec.Labels \"$label\"}}") ]]; then
+        docker node update --label-add "$label=true" "$node" >/dev/null || fail "label the node $label"
         labels_added+=("$label")
     fi
 done
@@ -148,6 +154,9 @@ wait_for 90 "buffer-server healthy (gRPC probe)" healthy
 roles_up() { running actor 3 && running learner 1; }
 wait_for 60 "3 actors and the learner running" roles_up
 wait_for 30 "actor ids are their task slots 1 2 3" ids_are "1 2 3 "
+# The other tasks reach it by its service name over the overlay network, once Swarm routes
+# the service's address to the healthy task.
+wait_for 60 "buffer server reachable from the learner's task (buffer-server:50051)" status_json
 step "submit data/O1Dlhb_bot.safetensors"
 docker exec "$(one buffer-server)" headstart demos submit /work/data/O1Dlhb_bot.safetensors >/dev/null \
     || fail "demos submit"
@@ -200,6 +209,7 @@ docker service update --detach=true --force "$(service buffer-server)" >/dev/nul
 new_server() { local c; c=$(one buffer-server) && [[ $c != "$old_server" ]]; }
 wait_for 90 "a new buffer-server task" new_server
 wait_for 90 "buffer-server healthy after the restart" healthy
+wait_for 60 "buffer server reachable from the learner's task again" status_json
 wait_for 30 "demos stats answer after the restart" demo_stats
 after=$(demo_stats) || fail "demos stats after the restart"
 step "demos after the buffer-server restart: $after"
@@ -207,6 +217,11 @@ step "demos after the buffer-server restart: $after"
 docker service scale --detach=true "$(service actor)=6" >/dev/null 2>&1 || fail "scale actors to 6 again"
 wait_for 90 "6 actors running again" running actor 6
 wait_for 60 "learner running after the buffer-server restart" running learner 1
+# The restarted server serves no weights until the learner has reconnected and published
+# its current version again (status then reads that version, not 0).
+version() { status_json | sed -nE 's/.*"version":([0-9]+).*/\1/p' | grep .; }
+republished() { local v; v=$(version) && ((v > 0)); }
+wait_for 60 "the learner reconnected and published its weights again (version > 0)" republished
 f3=$(frames) || f3=-1
 wait_for 120 "frames advance after the buffer-server restart (> $f3)" frames_above "$f3"
 wait_for 30 "actor ids after the restart: 1..6" ids_are "1 2 3 4 5 6 "

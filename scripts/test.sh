@@ -23,8 +23,13 @@ if docker info >/dev/null 2>&1; then
     TRANSPORT=$transport HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" \
       scripts/compose-test.sh
   done
+  # The Swarm stack (docker-compose.yml + docker-stack.yml) on a one-node swarm: scaled to
+  # 3 then 6 actors, an actor task killed, the buffer-server service restarted. Measured on
+  # the 2-core machine: swarm part 47-49 s, whole script 60-65 s with the image cached (its own
+  # tag, headstart:swarm-test; ~6.5 min the first time, when the base is bootstrapped).
+  HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" scripts/swarm-test.sh
 else
-  echo "compose test skipped: no Docker engine answers 'docker info' on this machine"
+  echo "compose and swarm tests skipped: no Docker engine answers 'docker info' on this machine"
 fi
 
 cargo nextest run --workspace --all-targets --locked --no-fail-fast

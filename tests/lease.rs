@@ -74,23 +74,42 @@ fn holders_get_dense_ids_keep_them_and_a_silent_ones_id_moves_on() {
     std::fs::write(&other, "s3cre\n").unwrap();
     let out = lease_id(&grpc, &other, "a", 8);
     assert!(!out.status.success(), "{out:?}");
-    assert!(String::from_utf8_lossy(&out.stderr).contains("token"), "{out:?}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("token"),
+        "{out:?}"
+    );
 
     let ids: Vec<u32> = ["a", "b", "c"]
         .iter()
         .map(|holder| leased(&grpc, &token, holder, 8))
         .collect();
     assert_eq!(ids, [0, 1, 2]);
-    assert_eq!(leased(&grpc, &token, "a", 8), 0, "the same holder, the same id");
+    assert_eq!(
+        leased(&grpc, &token, "a", 8),
+        0,
+        "the same holder, the same id"
+    );
 
     // The actors of "b" and "c" heartbeat as ids 1 and 2; "a" and its actor say nothing
     // for longer than the lease timeout.
     let actors = Heartbeats::start(&grpc, &[1, 2]);
     std::thread::sleep(Duration::from_millis(2500));
-    assert_eq!(leased(&grpc, &token, "d", 8), 0, "a's id goes to the new holder");
+    assert_eq!(
+        leased(&grpc, &token, "d", 8),
+        0,
+        "a's id goes to the new holder"
+    );
     actors.beat(&[0, 1, 2]);
-    assert_eq!(leased(&grpc, &token, "b", 8), 1, "b's heartbeats kept its id");
-    assert_eq!(leased(&grpc, &token, "a", 8), 3, "a lost its id: the next free one");
+    assert_eq!(
+        leased(&grpc, &token, "b", 8),
+        1,
+        "b's heartbeats kept its id"
+    );
+    assert_eq!(
+        leased(&grpc, &token, "a", 8),
+        3,
+        "a lost its id: the next free one"
+    );
     actors.beat(&[0, 1, 2, 3]);
     // Ids 0..4 are all live: no lease, and the command says why.
     let full = lease_id(&grpc, &token, "e", 4);
@@ -158,6 +177,9 @@ impl Drop for Heartbeats {
 fn lease_id_bad_input_exits_with_code_2() {
     bad_arguments_exit_with_code_2(
         "lease-id",
-        &[&["--holder", "", "--max", "4"], &["--holder", "a", "--max", "0"]],
+        &[
+            &["--holder", "", "--max", "4"],
+            &["--holder", "a", "--max", "0"],
+        ],
     );
 }

@@ -156,6 +156,9 @@ mod tests {
         // A smaller max than its id: an id in range (all are silent by then).
         assert_eq!(leases.grant("b", 4, &roster, later + timeout * 2), Ok(0));
         assert_eq!(leases.grant("", 4, &roster, later), Err(LeaseError::Holder));
-        assert_eq!(leases.grant("x", 0, &roster, later), Err(LeaseError::Max(0)));
+        assert_eq!(
+            leases.grant("x", 0, &roster, later),
+            Err(LeaseError::Max(0))
+        );
     }
 }

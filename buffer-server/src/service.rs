@@ -8,10 +8,10 @@ use std::time::{Duration, Instant};
 use futures::Stream;
 use headstart_proto::v1::buffer_server_server::BufferServer;
 use headstart_proto::v1::{
-    ActorIdLease, DemoBatch, Episode, EpisodeBatch, EvaluationAck, EvaluationReport, ExportDemosRequest,
-    Heartbeat, HeartbeatAck, LeaseActorIdRequest, NextRolloutRequest, ObsDtype, ObsSpec, PublishAck, RolloutBatch,
-    RolloutChunk, SampleDemosRequest, SnapshotReply, SnapshotRequest, StatsReply, StatsRequest,
-    SubmitAck, WatchWeightsRequest, WeightsChunk,
+    ActorIdLease, DemoBatch, Episode, EpisodeBatch, EvaluationAck, EvaluationReport,
+    ExportDemosRequest, Heartbeat, HeartbeatAck, LeaseActorIdRequest, NextRolloutRequest, ObsDtype,
+    ObsSpec, PublishAck, RolloutBatch, RolloutChunk, SampleDemosRequest, SnapshotReply,
+    SnapshotRequest, StatsReply, StatsRequest, SubmitAck, WatchWeightsRequest, WeightsChunk,
 };
 use headstart_proto::window::ReturnWindow;
 use tokio::sync::mpsc;
