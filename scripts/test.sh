@@ -11,6 +11,9 @@ cargo fmt --all -- --check
 python3 scripts/check-refs.py --self-test; python3 scripts/check-refs.py
 cargo build --workspace --all-targets --locked
 
+# The Kubernetes manifests (deploy/k8s), rendered and schema-checked; no cluster needed.
+HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" scripts/k8s-validate.sh
+
 # The docker compose deployment, from the test build's binary, whenever an engine runs:
 # both transports, gRPC between containers, then the shared-memory uplink. Measured on the
 # 2-core machine: compose part 55 s (grpc) and 71 s (shm), plus one image build (~3 min when
@@ -20,8 +23,13 @@ if docker info >/dev/null 2>&1; then
     TRANSPORT=$transport HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" \
       scripts/compose-test.sh
   done
+  # The Swarm stack (docker-compose.yml + docker-stack.yml) on a one-node swarm: scaled to
+  # 3 then 6 actors, an actor task killed, the buffer-server service restarted. Measured on
+  # the 2-core machine: swarm part 47-49 s, whole script 60-65 s with the image cached (its own
+  # tag, headstart:swarm-test; ~6.5 min the first time, when the base is bootstrapped).
+  HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" scripts/swarm-test.sh
 else
-  echo "compose test skipped: no Docker engine answers 'docker info' on this machine"
+  echo "compose and swarm tests skipped: no Docker engine answers 'docker info' on this machine"
 fi
 
 cargo nextest run --workspace --all-targets --locked --no-fail-fast
