@@ -200,14 +200,16 @@ impl ServerConfig {
             path: shown.clone(),
             source,
         })?;
-        let config: Self = toml::from_str(&text).map_err(|error| ConfigError::Invalid {
-            path: shown.clone(),
-            message: error.to_string(),
-        })?;
-        config.check().map_err(|message| ConfigError::Invalid {
+        Self::parse(&text).map_err(|message| ConfigError::Invalid {
             path: shown,
             message,
-        })?;
+        })
+    }
+
+    /// Parses and checks TOML text.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let config: Self = toml::from_str(text).map_err(|error| error.to_string())?;
+        config.check()?;
         Ok(config)
     }
 

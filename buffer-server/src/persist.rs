@@ -14,6 +14,6 @@ pub enum PersistError {
         path: String,
         source: std::io::Error,
     },
-    #[error("snapshot {path} is corrupt: {reason}")]
+    #[error("{path} is corrupt: {reason}")]
     Corrupt { path: String, reason: String },
 }

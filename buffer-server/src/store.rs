@@ -27,6 +27,8 @@ use crate::persist::snapshot::{self, Snapshot, StoredRecord};
 use crate::persist::wal::{RecordKind, Wal};
 use crate::validate::{Schema, Validator};
 
+mod recover;
+
 /// Held by writers: the log, the next sequence number and the staged online episodes.
 #[derive(Debug)]
 struct Writer {
@@ -63,7 +65,7 @@ pub struct Committed {
 
 /// Moves the staged episodes of versions `..= version` into `table`: one insertion per
 /// policy version, oldest first, each in [`canonical_order`].
-fn apply_commit(staged: &mut Vec<Episode>, version: u64, table: &mut DemoTable) -> Committed {
+pub(crate) fn apply_commit(staged: &mut Vec<Episode>, version: u64, table: &mut DemoTable) -> Committed {
     let mut by_version: BTreeMap<u64, Vec<Episode>> = BTreeMap::new();
     let mut kept = Vec::new();
     for episode in staged.drain(..) {
@@ -121,88 +123,14 @@ impl DemoStore {
             path: dir.display().to_string(),
             source,
         })?;
-        let mut validator = validator;
-        let mut recovery = Recovery::default();
-        let mut staged = Vec::new();
-        let (mut table, mut next_seq) = match snapshot::read(dir)? {
-            None => (DemoTable::new(config.clone()), 0),
-            Some(snap) => {
-                if !snap.env_id.is_empty() {
-                    validator.adopt(Schema {
-                        env_id: snap.env_id.clone(),
-                        obs_shape: snap.obs_shape.clone(),
-                        num_actions: snap.num_actions,
-                    });
-                }
-                recovery.snapshot_episodes = snap.episodes.len() as u64;
-                staged = snap.staged;
-                let table = DemoTable::restore(
-                    config.clone(),
-                    snap.count_keys.into_iter().zip(snap.count_values),
-                    snap.episodes.into_iter().map(|r| {
-                        (
-                            r.id,
-                            r.episode.unwrap_or_default(),
-                            r.pinned,
-                            r.replica,
-                            r.kept_rows as usize,
-                        )
-                    }),
-                    snap.next_episode_id,
-                    snap.batches,
-                );
-                (table, snap.next_seq)
-            }
-        };
-        let (wal, records) = Wal::open(dir)?;
-        for record in records {
-            if record.seq < next_seq {
-                continue; // already in the snapshot (crash between rename and truncate)
-            }
-            let corrupt = |reason: String| PersistError::Corrupt {
-                path: dir
-                    .join(crate::persist::wal::FILE_NAME)
-                    .display()
-                    .to_string(),
-                reason,
-            };
-            if record.kind == RecordKind::Commit {
-                let version: [u8; 8] = record.payload[..].try_into().map_err(|_| {
-                    corrupt(format!("record {}: a commit holds 8 bytes", record.seq))
-                })?;
-                apply_commit(&mut staged, u64::from_le_bytes(version), &mut table);
-                next_seq = record.seq + 1;
-                recovery.replayed_records += 1;
-                continue;
-            }
-            let batch = EpisodeBatch::decode(&record.payload[..])
-                .map_err(|e| corrupt(format!("record {}: {e}", record.seq)))?;
-            let origin = match record.kind {
-                RecordKind::Demos => Origin::Offline,
-                RecordKind::Episodes | RecordKind::StagedEpisodes | RecordKind::Commit => {
-                    Origin::Online
-                }
-            };
-            let schema = validator
-                .check_episodes(&batch.episodes)
-                .map_err(|e| corrupt(format!("record {}: {e}", record.seq)))?;
-            table.check(&batch.episodes, origin).map_err(|e| {
-                corrupt(format!(
-                    "record {} no longer fits the configured table: {e}",
-                    record.seq
-                ))
-            })?;
-            if record.kind == RecordKind::StagedEpisodes {
-                staged.extend(batch.episodes);
-            } else {
-                table.insert(batch.episodes, origin);
-            }
-            if let Some(schema) = schema {
-                validator.adopt(schema);
-            }
-            next_seq = record.seq + 1;
-            recovery.replayed_records += 1;
-        }
+        let recover::Recovered {
+            wal,
+            table,
+            validator,
+            next_seq,
+            staged,
+            recovery,
+        } = recover::recover(dir, config, validator)?;
         let store = Self {
             dir: dir.to_owned(),
             writer: Mutex::new(Writer {

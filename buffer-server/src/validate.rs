@@ -17,8 +17,13 @@ pub struct Schema {
 }
 
 impl Schema {
+    /// Bytes of one observation; saturates (a shape from untrusted input can overflow, and
+    /// no observation that large can match the bytes a call carries).
     pub fn obs_len(&self) -> usize {
-        self.obs_shape.iter().map(|&d| d as usize).product()
+        self.obs_shape
+            .iter()
+            .try_fold(1usize, |len, &d| len.checked_mul(d as usize))
+            .unwrap_or(usize::MAX)
     }
 
     /// MiniGrid's partial view (`MiniGrid-*` with 7 x 7 x 3 observations): every byte is
@@ -204,7 +209,7 @@ impl Validator {
                 ),
             );
         }
-        let want = steps * schema.obs_len();
+        let want = steps.saturating_mul(schema.obs_len());
         if episode.observations.len() != want {
             return fail(
                 &place,
@@ -322,15 +327,15 @@ impl Validator {
                 ),
             );
         }
-        let n = steps * envs;
-        if chunk.observations.len() != n * schema.obs_len() {
+        let n = steps.saturating_mul(envs);
+        if chunk.observations.len() != n.saturating_mul(schema.obs_len()) {
             return fail(
                 "rollout",
                 format!(
                     "observations hold {} bytes, expected {steps} steps x {envs} envs x {} = {}",
                     chunk.observations.len(),
                     schema.obs_len(),
-                    n * schema.obs_len()
+                    n.saturating_mul(schema.obs_len())
                 ),
             );
         }

@@ -34,9 +34,12 @@ mod liveness;
 mod outbox;
 mod pool;
 mod publisher;
+mod reassembly;
 mod subscriber;
 
+pub use frames::FrameHeader;
 pub use publisher::ShmPublisher;
+pub use reassembly::{Accepted, Reassembler};
 pub use subscriber::ShmSubscriber;
 
 /// Payload bytes per shared-memory sample; bigger messages travel as several chunks.

@@ -100,22 +100,38 @@ pub fn read(dir: &Path) -> Result<Option<Snapshot>, PersistError> {
         Err(error) if error.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(error) => return Err(io("read snapshot", &path)(error)),
     };
-    let corrupt = |reason: &str| PersistError::Corrupt {
+    decode(&path, &bytes).map(Some)
+}
+
+/// Checks and decodes the bytes of a snapshot file (`path` labels errors). A snapshot is
+/// written whole or not at all, so any damage (truncation, a flipped bit) is refused.
+pub fn decode(path: &Path, bytes: &[u8]) -> Result<Snapshot, PersistError> {
+    let corrupt = |reason: String| PersistError::Corrupt {
         path: path.display().to_string(),
-        reason: reason.to_owned(),
+        reason,
     };
     if bytes.len() < 20 || &bytes[..8] != MAGIC {
-        return Err(corrupt("bad header"));
+        return Err(corrupt(format!(
+            "{} bytes without the 20-byte header starting {:?}",
+            bytes.len(),
+            String::from_utf8_lossy(MAGIC)
+        )));
     }
-    let len = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes")) as usize;
+    let len = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes"));
     let crc = u32::from_le_bytes(bytes[16..20].try_into().expect("4 bytes"));
     let body = &bytes[20..];
-    if body.len() != len || crc32fast::hash(body) != crc {
-        return Err(corrupt("length or checksum mismatch"));
+    if body.len() as u64 != len {
+        return Err(corrupt(format!(
+            "the header declares a {len}-byte body at byte 20, the file holds {} (truncated?)",
+            body.len()
+        )));
     }
-    Snapshot::decode(body)
-        .map(Some)
-        .map_err(|error| corrupt(&error.to_string()))
+    if crc32fast::hash(body) != crc {
+        return Err(corrupt(format!(
+            "checksum mismatch over the {len}-byte body at byte 20"
+        )));
+    }
+    Snapshot::decode(body).map_err(|error| corrupt(format!("body: {error}")))
 }
 
 #[cfg(test)]

@@ -2,8 +2,14 @@
 //! call is acknowledged.
 //!
 //! Record: `len u32 LE | crc32(body) u32 LE | body`, body = `kind u8 | seq u64 LE | payload`
-//! (payload: an encoded `EpisodeBatch`; for `Commit`, the policy version as u64 LE). A torn tail (a crash mid-append, never
-//! acknowledged) fails its length or checksum; it is cut off when the log is opened.
+//! (payload: an encoded `EpisodeBatch`; for `Commit`, the policy version as u64 LE).
+//!
+//! Damage on open: the log is read up to the first record that fails its length, checksum
+//! or kind. If no intact record follows it, that is a torn tail (a crash mid-append, never
+//! acknowledged, or the last record's pages lost with it): it is cut off with a warning
+//! naming the offset and the bytes dropped. If an intact record follows, the damage is in
+//! the middle of the log, and cutting there would silently drop acknowledged records: the
+//! open fails with an error naming the file and both offsets, for an operator to decide.
 
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
@@ -61,12 +67,14 @@ impl Wal {
         let mut bytes = Vec::new();
         file.read_to_end(&mut bytes)
             .map_err(io("read log", &path))?;
-        let (records, good) = parse(&bytes);
+        let (records, good) = parse(&path, &bytes)?;
         if good < bytes.len() {
             tracing::warn!(
                 path = %path.display(),
+                offset = good,
                 dropped = bytes.len() - good,
-                "cutting a torn record off the log"
+                intact_records = records.len(),
+                "cutting a torn record off the end of the log (an append a crash interrupted)"
             );
             file.set_len(good as u64)
                 .map_err(io("truncate log", &path))?;
@@ -141,34 +149,56 @@ impl Wal {
     }
 }
 
-/// The intact records of `bytes` and the length of the intact prefix.
-fn parse(bytes: &[u8]) -> (Vec<Record>, usize) {
+/// The intact records of `bytes` and the length of the intact prefix; damage with an
+/// intact record after it is an error (`path` labels it).
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<(Vec<Record>, usize), PersistError> {
     let mut records = Vec::new();
     let mut at = 0;
-    while bytes.len() - at >= 8 {
-        let len = u32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes")) as usize;
-        let crc = u32::from_le_bytes(bytes[at + 4..at + 8].try_into().expect("4 bytes"));
-        let Some(body) = bytes.get(at + 8..at + 8 + len) else {
-            break;
-        };
-        if len < 9 || crc32fast::hash(body) != crc {
-            break;
-        }
-        let kind = match body[0] {
-            1 => RecordKind::Demos,
-            2 => RecordKind::Episodes,
-            3 => RecordKind::StagedEpisodes,
-            4 => RecordKind::Commit,
-            _ => break,
-        };
-        records.push(Record {
-            kind,
-            seq: u64::from_le_bytes(body[1..9].try_into().expect("8 bytes")),
-            payload: body[9..].to_vec(),
-        });
-        at += 8 + len;
+    while let Some((record, next)) = record_at(bytes, at) {
+        records.push(record);
+        at = next;
     }
-    (records, at)
+    if let Some(next) = (at + 1..bytes.len()).find(|&from| record_at(bytes, from).is_some()) {
+        return Err(PersistError::Corrupt {
+            path: path.display().to_string(),
+            reason: format!(
+                "the record at byte {at} (after {} intact records) is damaged, but an intact \
+                 record follows at byte {next}: refusing to drop acknowledged records \
+                 (move the log aside to start from the snapshot alone)",
+                records.len()
+            ),
+        });
+    }
+    Ok((records, at))
+}
+
+/// The intact record starting at byte `at` of `bytes` and the offset after it.
+fn record_at(bytes: &[u8], at: usize) -> Option<(Record, usize)> {
+    let header = bytes.get(at..at.checked_add(8)?)?;
+    let len = u32::from_le_bytes(header[..4].try_into().expect("4 bytes")) as usize;
+    let crc = u32::from_le_bytes(header[4..].try_into().expect("4 bytes"));
+    // Cheap tests before the checksum (the damage scan tries every offset).
+    let end = (at + 8).checked_add(len)?;
+    let body = bytes.get(at + 8..end)?;
+    if len < 9 {
+        return None;
+    }
+    let kind = match body[0] {
+        1 => RecordKind::Demos,
+        2 => RecordKind::Episodes,
+        3 => RecordKind::StagedEpisodes,
+        4 => RecordKind::Commit,
+        _ => return None,
+    };
+    if crc32fast::hash(body) != crc {
+        return None;
+    }
+    let record = Record {
+        kind,
+        seq: u64::from_le_bytes(body[1..9].try_into().expect("8 bytes")),
+        payload: body[9..].to_vec(),
+    };
+    Some((record, end))
 }
 
 #[cfg(test)]

@@ -135,6 +135,17 @@ impl DatasetMetadata {
                 "obs_shape {obs_shape:?} must be non-empty with no zero dimension"
             )));
         }
+        // obs_len() multiplies the dimensions; a shape whose observation cannot be
+        // addressed is refused here, before anything sizes a buffer from it.
+        if obs_shape
+            .iter()
+            .try_fold(1usize, |len, &d| len.checked_mul(d))
+            .is_none_or(|len| len > isize::MAX as usize)
+        {
+            return Err(bad(format!(
+                "obs_shape {obs_shape:?}: one observation would exceed the address space"
+            )));
+        }
         let num_actions_text = field("num_actions")?;
         let num_actions = num_actions_text
             .parse::<u32>()

@@ -34,10 +34,12 @@ impl Episode {
     }
 }
 
-/// An open, validated dataset.
-pub struct DatasetReader {
+/// An open, validated dataset. `R` is where the bytes come from: a buffered file for
+/// [`DatasetReader::open`], any seekable reader (for instance bytes in memory, as the
+/// fuzz targets use) for [`DatasetReader::from_reader`]; both run the same checks.
+pub struct DatasetReader<R = BufReader<File>> {
     path: PathBuf,
-    file: BufReader<File>,
+    file: R,
     metadata: DatasetMetadata,
     /// Absolute file offset of the first obs byte.
     obs_start: u64,
@@ -61,7 +63,15 @@ impl DatasetReader {
         let io = |error| DatasetError::io(&path, error);
         let file = File::open(&path).map_err(io)?;
         let file_len = file.metadata().map_err(io)?.len();
-        let mut file = BufReader::with_capacity(1 << 20, file);
+        Self::from_reader(path, BufReader::with_capacity(1 << 20, file), file_len)
+    }
+}
+
+impl<R: Read + Seek> DatasetReader<R> {
+    /// Validates the `file_len` bytes of `file` as a dataset; `path` labels errors.
+    pub fn from_reader(path: impl Into<PathBuf>, mut file: R, file_len: u64) -> Result<Self> {
+        let path = path.into();
+        let io = |error| DatasetError::io(&path, error);
         let truncated = |detail: String| DatasetError::Truncated {
             path: path.clone(),
             detail,

@@ -5,14 +5,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use bytes::Bytes;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use tokio::sync::mpsc;
 
 use super::frames::{self, FIN_ACK_BASE, HELLO_BASE};
-use super::pool::{BufferPool, PoolBuffer};
-use super::{CHUNK_BYTES, MAX_PUBLISHERS, liveness};
+use super::reassembly::{Accepted, Reassembler};
+use super::{MAX_PUBLISHERS, liveness};
 use crate::{Envelope, TransportError};
 
 /// Batches of messages buffered between shared memory and the consumer. Messages cross
@@ -132,14 +131,6 @@ fn claim(channel: &str) -> Result<File, TransportError> {
     }
 }
 
-/// A message being reassembled from chunks, per publisher slot.
-struct Assembly {
-    session: u64,
-    sequence: u64,
-    next_chunk: u32,
-    bytes: PoolBuffer,
-}
-
 struct Worker {
     channel: String,
     /// Held (never read): tells publishers this subscriber is alive.
@@ -180,8 +171,7 @@ impl Worker {
         };
         let _ = started.send(Ok(cleanups));
 
-        let mut assemblies: Vec<Option<Assembly>> = (0..MAX_PUBLISHERS).map(|_| None).collect();
-        let pool = BufferPool::default();
+        let mut reassembler = Reassembler::default();
         let mut hellos = Vec::new();
         let mut fin_acks = Vec::new();
         while !self.shutdown.load(Ordering::Acquire) {
@@ -221,27 +211,12 @@ impl Worker {
                         return;
                     }
                 };
-                let header = *sample.user_header();
-                let slot = header.slot as usize;
-                if slot >= MAX_PUBLISHERS {
-                    tracing::warn!(slot, "shm frame with an invalid slot dropped");
-                    continue;
-                }
-                if header.chunk_count == 0 {
-                    fin_acks.push(slot);
-                    assemblies[slot] = None;
-                    continue;
-                }
-                let complete = assemble(&mut assemblies[slot], &header, sample.payload(), &pool);
+                let accepted = reassembler.accept(sample.user_header(), sample.payload());
                 drop(sample);
-                if let Some(payload) = complete {
-                    let name_len = (header.name_len as usize).min(header.name.len());
-                    let envelope = Envelope {
-                        publisher: String::from_utf8_lossy(&header.name[..name_len]).into_owned(),
-                        session: header.session,
-                        sequence: header.sequence,
-                        payload,
-                    };
+                match accepted {
+                    Accepted::Fin(slot) => fin_acks.push(slot),
+                    Accepted::Pending | Accepted::Dropped => {}
+                    Accepted::Message(envelope) => {
                     batch_bytes += envelope.payload.len();
                     batch.push(envelope);
                     // Whatever this pass drains goes over in one batch (one wake-up of the
@@ -255,6 +230,7 @@ impl Worker {
                     {
                         return;
                     }
+                }
                 }
             }
             // Everything before a FIN must be handed over before the FIN is confirmed.
@@ -275,42 +251,4 @@ impl Worker {
         *batch_bytes = 0;
         batch.is_empty() || self.batches.blocking_send(std::mem::take(batch)).is_ok()
     }
-}
-
-/// Adds one chunk; returns the message when it is complete. A chunk that does not continue
-/// the slot's current message (a publisher that died mid-message and was replaced) starts over.
-fn assemble(
-    slot: &mut Option<Assembly>,
-    header: &frames::FrameHeader,
-    piece: &[u8],
-    pool: &BufferPool,
-) -> Option<Bytes> {
-    if header.chunk_count == 1 {
-        *slot = None;
-        return Some(pool.copy(piece));
-    }
-    let continues = matches!(slot, Some(a) if a.session == header.session && a.sequence == header.sequence && a.next_chunk == header.chunk_index);
-    if !continues {
-        if header.chunk_index != 0 {
-            *slot = None;
-            tracing::warn!(slot = header.slot, "shm chunk out of order dropped");
-            return None;
-        }
-        *slot = Some(Assembly {
-            session: header.session,
-            sequence: header.sequence,
-            next_chunk: 0,
-            // Room for what the header says, but never more than its chunks can carry (a
-            // corrupt header must not make this allocate without bound).
-            bytes: pool
-                .take((header.message_len as usize).min(header.chunk_count as usize * CHUNK_BYTES)),
-        });
-    }
-    let assembly = slot.as_mut().expect("set above");
-    assembly.bytes.extend_from_slice(piece);
-    assembly.next_chunk += 1;
-    if assembly.next_chunk == header.chunk_count {
-        return slot.take().map(|a| a.bytes.freeze());
-    }
-    None
 }
