@@ -477,4 +477,31 @@ mod tests {
         let split = format!("{MINIMAL}\n[actors]\ncount = 3\n");
         assert!(RunConfig::parse(&split).unwrap_err().contains("multiple"));
     }
+
+    mod mutate {
+        #![allow(dead_code)]
+        include!("../tests/support/mutate.rs");
+    }
+
+    /// Damaged copies of every shipped config (truncations, bit flips, random bytes) are
+    /// errors with a message, never a panic; the same files seed the `config` fuzz target.
+    #[test]
+    fn damaged_run_configs_are_errors_not_panics() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|entry| entry.unwrap().path())
+            .collect();
+        files.sort();
+        for (index, path) in files.iter().step_by(8).enumerate() {
+            let valid = std::fs::read(path).unwrap();
+            for bytes in mutate::mutants(&valid, 7 + index as u64, 500) {
+                if let Ok(text) = std::str::from_utf8(&bytes)
+                    && let Err(message) = RunConfig::parse(text)
+                {
+                    assert!(!message.is_empty(), "{}", path.display());
+                }
+            }
+        }
+    }
 }

@@ -1,8 +1,8 @@
-//! Damaged copies of a valid file, for the parsers' property tests (included by path from
-//! each crate's tests, so every parser is tested against the same damage): every
-//! truncation length up to a bound plus evenly spaced ones beyond it, single bit flips,
-//! runs of random bytes, a huge length (2^60) written over random offsets, and wholly
-//! random inputs. Deterministic: the generator is seeded explicitly.
+// Damaged copies of a valid file, for the parsers' property tests (included by path from
+// each crate's tests, so every parser is tested against the same damage): every
+// truncation length up to a bound plus evenly spaced ones beyond it, single bit flips,
+// runs of random bytes, a huge length (2^60) written over random offsets, and wholly
+// random inputs. Deterministic: the generator is seeded explicitly.
 
 /// Inputs derived from `valid`, all different from it, at least `count`, from `seed`.
 pub fn mutants(valid: &[u8], seed: u64, count: usize) -> Vec<Vec<u8>> {

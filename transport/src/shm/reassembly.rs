@@ -148,3 +148,64 @@ fn assemble(
     }
     None
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(chunk_index: u32, chunk_count: u32, message_len: u64) -> FrameHeader {
+        FrameHeader {
+            slot: 3,
+            chunk_index,
+            chunk_count,
+            session: 9,
+            sequence: 1,
+            message_len,
+            ..FrameHeader::default()
+        }
+    }
+
+    fn message(accepted: Accepted) -> Vec<u8> {
+        match accepted {
+            Accepted::Message(envelope) => envelope.payload.to_vec(),
+            other => panic!("expected a message, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn chunks_in_order_make_the_message() {
+        let mut r = Reassembler::default();
+        assert!(matches!(r.accept(&header(0, 2, 5), b"abc"), Accepted::Pending));
+        assert_eq!(message(r.accept(&header(1, 2, 5), b"de")), b"abcde");
+        assert_eq!(message(r.accept(&header(0, 1, 2), b"xy")), b"xy");
+        assert!(matches!(r.accept(&header(0, 0, 0), b""), Accepted::Fin(3)));
+    }
+
+    /// The subscriber used to reserve `min(message_len, chunk_count * CHUNK_BYTES)` bytes:
+    /// with `chunk_count = u32::MAX` that is 512 TiB, an abort on the first chunk.
+    #[test]
+    fn a_header_claiming_a_huge_message_is_dropped_before_allocating() {
+        let mut r = Reassembler::default();
+        for (count, len) in [(u32::MAX, 1 << 60), (2, 1 << 60), (u32::MAX, 10)] {
+            assert!(matches!(r.accept(&header(0, count, len), b"abc"), Accepted::Dropped));
+        }
+    }
+
+    #[test]
+    fn sizes_that_disagree_with_the_header_are_dropped() {
+        let mut r = Reassembler::default();
+        // One chunk shorter than its header says.
+        assert!(matches!(r.accept(&header(0, 1, 4), b"abc"), Accepted::Dropped));
+        // Chunks overrunning the message, then ending short of it.
+        assert!(matches!(r.accept(&header(0, 2, 3), b"abcd"), Accepted::Dropped));
+        assert!(matches!(r.accept(&header(0, 2, 9), b"abc"), Accepted::Pending));
+        assert!(matches!(r.accept(&header(1, 2, 9), b"de"), Accepted::Dropped));
+        // Out of order, and a bad slot.
+        assert!(matches!(r.accept(&header(1, 2, 9), b"de"), Accepted::Dropped));
+        let bad_slot = FrameHeader {
+            slot: MAX_PUBLISHERS as u32,
+            ..header(0, 1, 0)
+        };
+        assert!(matches!(r.accept(&bad_slot, b""), Accepted::Dropped));
+    }
+}
