@@ -65,7 +65,11 @@ pub struct Committed {
 
 /// Moves the staged episodes of versions `..= version` into `table`: one insertion per
 /// policy version, oldest first, each in [`canonical_order`].
-pub(crate) fn apply_commit(staged: &mut Vec<Episode>, version: u64, table: &mut DemoTable) -> Committed {
+pub(crate) fn apply_commit(
+    staged: &mut Vec<Episode>,
+    version: u64,
+    table: &mut DemoTable,
+) -> Committed {
     let mut by_version: BTreeMap<u64, Vec<Episode>> = BTreeMap::new();
     let mut kept = Vec::new();
     for episode in staged.drain(..) {

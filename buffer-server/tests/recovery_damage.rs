@@ -22,8 +22,8 @@ static ALLOC: mutate::CappedAlloc = mutate::CappedAlloc;
 
 fn open(dir: &Path) -> Result<(DemoStore, u64), String> {
     let validator = Validator::new(ValidationConfig::default());
-    let (store, _) = DemoStore::open(dir, DemosConfig::default(), validator)
-        .map_err(|e| e.to_string())?;
+    let (store, _) =
+        DemoStore::open(dir, DemosConfig::default(), validator).map_err(|e| e.to_string())?;
     store.with_table(|t| t.check_invariants()).unwrap();
     let episodes = store.stats().episodes;
     Ok((store, episodes))
@@ -37,7 +37,10 @@ fn three_batches(dir: &Path) -> (Vec<u8>, Vec<usize>) {
     for level in 0..3u8 {
         let obs = [level + 1, level + 2, 3];
         store
-            .submit(vec![common::episode(u64::from(level), &obs, 1.0)], Origin::Offline)
+            .submit(
+                vec![common::episode(u64::from(level), &obs, 1.0)],
+                Origin::Offline,
+            )
             .unwrap();
         ends.push(std::fs::metadata(dir.join(wal::FILE_NAME)).unwrap().len() as usize);
     }
@@ -55,8 +58,17 @@ fn a_torn_tail_keeps_every_record_before_it() {
         let (_, episodes) = open(dir.path()).unwrap_or_else(|e| panic!("cut at {len}: {e}"));
         assert_eq!(episodes, whole, "cut at {len}");
         // The torn bytes are gone: the next open sees a clean log.
-        let kept = std::fs::metadata(dir.path().join(wal::FILE_NAME)).unwrap().len();
-        assert_eq!(kept as usize, ends.iter().copied().filter(|&e| e <= len).max().unwrap_or(0));
+        let kept = std::fs::metadata(dir.path().join(wal::FILE_NAME))
+            .unwrap()
+            .len();
+        assert_eq!(
+            kept as usize,
+            ends.iter()
+                .copied()
+                .filter(|&e| e <= len)
+                .max()
+                .unwrap_or(0)
+        );
     }
 }
 
@@ -73,7 +85,9 @@ fn damage_before_intact_records_is_refused_with_file_and_offset() {
         let result = open(dir.path());
         if at < last_start {
             // A damaged first or second record: the third is intact behind it.
-            let message = result.err().unwrap_or_else(|| panic!("flip at {at} accepted"));
+            let message = result
+                .err()
+                .unwrap_or_else(|| panic!("flip at {at} accepted"));
             let record_start = [0, ends[0]].into_iter().filter(|&s| s <= at).max().unwrap();
             assert!(message.contains("demos.wal"), "{message}");
             assert!(
@@ -120,7 +134,9 @@ fn a_damaged_snapshot_is_refused_and_never_panics() {
     for bytes in mutate::mutants(&valid, 4, 1500) {
         let _ = std::fs::remove_file(dir.path().join(wal::FILE_NAME));
         std::fs::write(dir.path().join(snapshot::FILE_NAME), &bytes).unwrap();
-        let message = open(dir.path()).err().expect("a damaged snapshot is refused");
+        let message = open(dir.path())
+            .err()
+            .expect("a damaged snapshot is refused");
         assert!(message.contains("demos.snapshot is corrupt"), "{message}");
     }
 }
@@ -147,7 +163,11 @@ fn write_fuzz_seeds() {
     let other = tempfile::tempdir().unwrap();
     let snap = snapshot_bytes(other.path());
     let config = toml::to_string(&ServerConfig::default()).unwrap();
-    for (target, bytes) in [("wal", log), ("snapshot", snap), ("config", config.into_bytes())] {
+    for (target, bytes) in [
+        ("wal", log),
+        ("snapshot", snap),
+        ("config", config.into_bytes()),
+    ] {
         std::fs::create_dir_all(corpus.join(target)).unwrap();
         let mut seed = vec![if target == "config" { 1 } else { 0 }];
         seed.extend_from_slice(&bytes);

@@ -33,7 +33,11 @@ libfuzzer_sys::fuzz_target!(|data: &[u8]| {
             name_len: wide(head[3], u64::from(u32::MAX)) as u32,
             session: u64::from(head[4]),
             sequence: u64::from(head[5]),
-            message_len: if message_len == u16::MAX { 1 << 60 } else { u64::from(message_len) },
+            message_len: if message_len == u16::MAX {
+                1 << 60
+            } else {
+                u64::from(message_len)
+            },
             ..FrameHeader::default()
         };
         header.name[..4].copy_from_slice(b"fuzz");

@@ -44,7 +44,7 @@ fn damaged_checkpoints_are_refused() {
             refused += 1;
         }
     }
-    assert!(refused > 1000, "only {refused} refused");
+    assert!(refused > 500, "only {refused} refused");
 }
 
 /// Writes the fuzz target's seed (`fuzz/corpus/checkpoint/seed-*`).

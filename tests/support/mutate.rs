@@ -25,7 +25,9 @@ pub fn mutants(valid: &[u8], seed: u64, count: usize) -> Vec<Vec<u8>> {
             2 if !bytes.is_empty() => {
                 let at = rng.below(bytes.len());
                 let end = (at + 1 + rng.below(16)).min(bytes.len());
-                bytes[at..end].iter_mut().for_each(|b| *b = rng.next() as u8);
+                bytes[at..end]
+                    .iter_mut()
+                    .for_each(|b| *b = rng.next() as u8);
             }
             3 if bytes.len() >= 8 => {
                 let at = rng.below(bytes.len() - 7);

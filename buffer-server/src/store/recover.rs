@@ -144,7 +144,10 @@ fn check_snapshot(
     let mut candidate = None;
     for (index, record) in snap.episodes.iter().enumerate() {
         let episode = record.episode.as_ref().ok_or_else(|| {
-            corrupt(format!("stored episode {index} (id {}) is empty", record.id))
+            corrupt(format!(
+                "stored episode {index} (id {}) is empty",
+                record.id
+            ))
         })?;
         validator
             .check_episode(index, episode, &mut candidate)

@@ -114,7 +114,10 @@ fn assemble(
     if header.chunk_count == 1 {
         *slot = None;
         if piece.len() != message_len {
-            return drop_frame(slot, "a one-chunk message whose length disagrees with its header");
+            return drop_frame(
+                slot,
+                "a one-chunk message whose length disagrees with its header",
+            );
         }
         return Some(Some(pool.copy(piece)));
     }
@@ -175,7 +178,10 @@ mod tests {
     #[test]
     fn chunks_in_order_make_the_message() {
         let mut r = Reassembler::default();
-        assert!(matches!(r.accept(&header(0, 2, 5), b"abc"), Accepted::Pending));
+        assert!(matches!(
+            r.accept(&header(0, 2, 5), b"abc"),
+            Accepted::Pending
+        ));
         assert_eq!(message(r.accept(&header(1, 2, 5), b"de")), b"abcde");
         assert_eq!(message(r.accept(&header(0, 1, 2), b"xy")), b"xy");
         assert!(matches!(r.accept(&header(0, 0, 0), b""), Accepted::Fin(3)));
@@ -187,7 +193,10 @@ mod tests {
     fn a_header_claiming_a_huge_message_is_dropped_before_allocating() {
         let mut r = Reassembler::default();
         for (count, len) in [(u32::MAX, 1 << 60), (2, 1 << 60), (u32::MAX, 10)] {
-            assert!(matches!(r.accept(&header(0, count, len), b"abc"), Accepted::Dropped));
+            assert!(matches!(
+                r.accept(&header(0, count, len), b"abc"),
+                Accepted::Dropped
+            ));
         }
     }
 
@@ -195,13 +204,28 @@ mod tests {
     fn sizes_that_disagree_with_the_header_are_dropped() {
         let mut r = Reassembler::default();
         // One chunk shorter than its header says.
-        assert!(matches!(r.accept(&header(0, 1, 4), b"abc"), Accepted::Dropped));
+        assert!(matches!(
+            r.accept(&header(0, 1, 4), b"abc"),
+            Accepted::Dropped
+        ));
         // Chunks overrunning the message, then ending short of it.
-        assert!(matches!(r.accept(&header(0, 2, 3), b"abcd"), Accepted::Dropped));
-        assert!(matches!(r.accept(&header(0, 2, 9), b"abc"), Accepted::Pending));
-        assert!(matches!(r.accept(&header(1, 2, 9), b"de"), Accepted::Dropped));
+        assert!(matches!(
+            r.accept(&header(0, 2, 3), b"abcd"),
+            Accepted::Dropped
+        ));
+        assert!(matches!(
+            r.accept(&header(0, 2, 9), b"abc"),
+            Accepted::Pending
+        ));
+        assert!(matches!(
+            r.accept(&header(1, 2, 9), b"de"),
+            Accepted::Dropped
+        ));
         // Out of order, and a bad slot.
-        assert!(matches!(r.accept(&header(1, 2, 9), b"de"), Accepted::Dropped));
+        assert!(matches!(
+            r.accept(&header(1, 2, 9), b"de"),
+            Accepted::Dropped
+        ));
         let bad_slot = FrameHeader {
             slot: MAX_PUBLISHERS as u32,
             ..header(0, 1, 0)

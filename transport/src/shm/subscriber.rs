@@ -217,20 +217,20 @@ impl Worker {
                     Accepted::Fin(slot) => fin_acks.push(slot),
                     Accepted::Pending | Accepted::Dropped => {}
                     Accepted::Message(envelope) => {
-                    batch_bytes += envelope.payload.len();
-                    batch.push(envelope);
-                    // Whatever this pass drains goes over in one batch (one wake-up of the
-                    // consumer, not one per message); an idle consumer (empty queue) gets
-                    // the batch early once it is worth a wake-up, so it works meanwhile.
-                    let consumer_idle = self.batches.capacity() == QUEUE;
-                    let full = batch.len() >= BATCH_MESSAGES || batch_bytes >= BATCH_BYTES;
-                    let worth_waking = batch_bytes >= EARLY_BATCH_BYTES;
-                    if (full || (consumer_idle && worth_waking))
-                        && !self.hand_over(&mut batch, &mut batch_bytes)
-                    {
-                        return;
+                        batch_bytes += envelope.payload.len();
+                        batch.push(envelope);
+                        // Whatever this pass drains goes over in one batch (one wake-up of the
+                        // consumer, not one per message); an idle consumer (empty queue) gets
+                        // the batch early once it is worth a wake-up, so it works meanwhile.
+                        let consumer_idle = self.batches.capacity() == QUEUE;
+                        let full = batch.len() >= BATCH_MESSAGES || batch_bytes >= BATCH_BYTES;
+                        let worth_waking = batch_bytes >= EARLY_BATCH_BYTES;
+                        if (full || (consumer_idle && worth_waking))
+                            && !self.hand_over(&mut batch, &mut batch_bytes)
+                        {
+                            return;
+                        }
                     }
-                }
                 }
             }
             // Everything before a FIN must be handed over before the FIN is confirmed.
