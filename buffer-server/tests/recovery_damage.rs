@@ -141,6 +141,35 @@ fn a_damaged_snapshot_is_refused_and_never_panics() {
     }
 }
 
+/// Checksum-valid snapshots whose content no live table could have written: each is
+/// refused naming the snapshot and what is wrong, never restored (duplicate ids broke the
+/// row totals; a zero-dimension schema made `DemoTable::restore` divide by zero).
+#[test]
+fn an_inconsistent_snapshot_is_refused_with_what_is_wrong() {
+    let source = tempfile::tempdir().unwrap();
+    snapshot_bytes(source.path());
+    let valid = snapshot::read(source.path()).unwrap().unwrap();
+    let cases: [(&str, fn(&mut snapshot::Snapshot)); 6] = [
+        ("repeats id", |s| s.episodes[1].id = s.episodes[0].id),
+        ("not below next_episode_id", |s| s.next_episode_id = 0),
+        ("keeps 0 rows", |s| s.episodes[0].kept_rows = 0),
+        ("keeps 99 rows", |s| s.episodes[0].kept_rows = 99),
+        ("no zero dimension", |s| s.obs_shape = vec![0]),
+        ("repeats an earlier one", |s| {
+            s.count_keys[1] = s.count_keys[0].clone()
+        }),
+    ];
+    for (expected, damage) in cases {
+        let mut snap = valid.clone();
+        damage(&mut snap);
+        let dir = tempfile::tempdir().unwrap();
+        snapshot::write(dir.path(), &snap).unwrap();
+        let message = open(dir.path()).err().expect(expected);
+        assert!(message.contains("demos.snapshot is corrupt"), "{message}");
+        assert!(message.contains(expected), "{expected}: {message}");
+    }
+}
+
 #[test]
 fn mutated_server_configs_are_errors_not_panics() {
     let valid = toml::to_string(&ServerConfig::default()).unwrap();

@@ -17,8 +17,14 @@ use headstart_proto::dataset::{
 #[global_allocator]
 static ALLOC: mutate::CappedAlloc = mutate::CappedAlloc;
 
+/// A fresh path per call: the tests run in parallel threads, and two writers of one
+/// file read each other's half-written bytes.
 fn temp_path(name: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("parser_damage");
+    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let call = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join("parser_damage")
+        .join(format!("{}-{call}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
 }

@@ -32,8 +32,10 @@ impl VisitCounts {
     }
 
     /// Adds `by` visits to `id`.
+    /// Saturates: a count restored from a damaged snapshot can be anything.
     pub fn add(&mut self, id: ObsId, by: u64) {
-        self.counts[id as usize] += by;
+        let count = &mut self.counts[id as usize];
+        *count = count.saturating_add(by);
     }
 
     pub fn count(&self, id: ObsId) -> u64 {

@@ -133,7 +133,24 @@ fn check_snapshot(
             snap.count_values.len()
         )));
     }
+    let mut keys = std::collections::HashSet::with_capacity(snap.count_keys.len());
+    if let Some(index) = snap
+        .count_keys
+        .iter()
+        .position(|key| !keys.insert(&key[..]))
+    {
+        return Err(corrupt(format!(
+            "visit-count key {index} repeats an earlier one"
+        )));
+    }
     if !snap.env_id.is_empty() {
+        // The schema a live table adopted passed the same shape check as a call's.
+        if snap.obs_shape.is_empty() || snap.obs_shape.contains(&0) {
+            return Err(corrupt(format!(
+                "obs_shape {:?} must be non-empty with no zero dimension",
+                snap.obs_shape
+            )));
+        }
         validator.adopt(Schema {
             env_id: snap.env_id.clone(),
             obs_shape: snap.obs_shape.clone(),
@@ -142,6 +159,7 @@ fn check_snapshot(
     }
     // One candidate schema across stored and staged episodes, as across one call's.
     let mut candidate = None;
+    let mut ids = std::collections::HashSet::with_capacity(snap.episodes.len());
     for (index, record) in snap.episodes.iter().enumerate() {
         let episode = record.episode.as_ref().ok_or_else(|| {
             corrupt(format!(
@@ -149,6 +167,27 @@ fn check_snapshot(
                 record.id
             ))
         })?;
+        // Ids are handed out from `next_episode_id` upwards, once each.
+        if record.id >= snap.next_episode_id {
+            return Err(corrupt(format!(
+                "stored episode {index} has id {}, not below next_episode_id {}",
+                record.id, snap.next_episode_id
+            )));
+        }
+        if !ids.insert(record.id) {
+            return Err(corrupt(format!(
+                "stored episode {index} repeats id {}",
+                record.id
+            )));
+        }
+        // Row truncation keeps at least one row of an episode, never more than it has.
+        let steps = episode.actions.len() as u64;
+        if record.kept_rows == 0 || record.kept_rows > steps {
+            return Err(corrupt(format!(
+                "stored episode {index} (id {}) keeps {} rows of {steps}",
+                record.id, record.kept_rows
+            )));
+        }
         validator
             .check_episode(index, episode, &mut candidate)
             .map_err(|e| corrupt(format!("stored episodes (id {}): {e}", record.id)))?;
