@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Idempotent setup for building and testing headstart on a fresh Debian machine:
 # system libraries (Procgen's libenv.so needs libGL and glib), cargo-nextest, and the
-# project's Python venv (.venv) with the pinned reference packages in scripts/python/.
+# project's Python venv (.venv) with the pinned reference packages in scripts/python/, and the
+# headstart_envs package (python/) built into it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -35,5 +36,18 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     "$VENV/bin/pip" install -q --disable-pip-version-check $flags -r "$req"
   done
   echo "$want" > "$stamp"
+fi
+# The headstart_envs Python package (python/, PyO3 + maturin, a release build in target/):
+# rebuilt only when a file it is built from changed (or it does not import).
+pkg_stamp="$VENV/.headstart_envs.sha256"
+pkg_want=$( (find python envs -type f \( -name '*.rs' -o -name '*.py' -o -name '*.toml' \) \
+    -not -path 'python/tests/*' -not -path 'envs/tests/*' -print0 | LC_ALL=C sort -z | xargs -0 sha256sum
+  sha256sum Cargo.toml Cargo.lock) | sha256sum | cut -d' ' -f1)
+if [ "$(cat "$pkg_stamp" 2>/dev/null)" != "$pkg_want" ] || ! "$VENV/bin/python" -c 'import headstart_envs' 2>/dev/null; then
+  echo "setup: building headstart_envs (python/) into $VENV"
+  # (maturin's build backend runs the maturin executable it finds on PATH)
+  PATH="$PWD/$VENV/bin:$PATH" MATURIN_PEP517_ARGS="--locked" "$VENV/bin/pip" install -q --disable-pip-version-check \
+    --no-build-isolation --no-deps --force-reinstall ./python
+  echo "$pkg_want" > "$pkg_stamp"
 fi
 echo "setup: ok"

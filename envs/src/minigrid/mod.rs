@@ -12,6 +12,7 @@ pub mod digest;
 mod env;
 mod generate;
 mod grid;
+mod mission;
 mod object;
 mod observation;
 mod rng;

@@ -26,6 +26,18 @@ impl Color {
         Color::Yellow,
     ];
 
+    /// Python's colour name (a `COLOR_NAMES` entry), as missions spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Color::Red => "red",
+            Color::Green => "green",
+            Color::Blue => "blue",
+            Color::Purple => "purple",
+            Color::Yellow => "yellow",
+            Color::Grey => "grey",
+        }
+    }
+
     pub fn index(self) -> u8 {
         self as u8
     }
