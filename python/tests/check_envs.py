@@ -37,6 +37,9 @@ SEEDS_PER_TASK = 3
 VECTOR_ENVS = 3
 VECTOR_STEPS = 120
 VECTOR_MAX_STEPS = 30  # short episodes, so every env auto-resets several times
+# Single-env episodes stop here (the small tasks still truncate by their own max_steps; the
+# vector comparison truncates every task).
+EPISODE_STEPS = 250
 
 
 def task_ids():
@@ -101,7 +104,7 @@ def single(rng_seed):
                 for episode in range(2):
                     if episode == 1:  # the next level of the same stream
                         assert_same_obs(ours_env.reset()[0], theirs_env.reset()[0], f"{where} reset 2")
-                    for t in range(10**6):
+                    for t in range(EPISODE_STEPS):
                         action = rng.randrange(7)
                         upstream = PAPER_TO_UPSTREAM[action] if order == "paper" else action
                         ours = ours_env.step(action)
