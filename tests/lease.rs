@@ -145,7 +145,8 @@ impl Heartbeats {
                         tls: None,
                     },
                 )
-                .await.unwrap();
+                .await
+                .unwrap();
                 while !stopped.load(Ordering::Relaxed) {
                     let now: Vec<u32> = beating.lock().unwrap().clone();
                     for actor_id in now {
