@@ -55,18 +55,7 @@ step "build image (deploy/build-images.sh)"
 
 trap cleanup EXIT
 trap 'exit 1' INT TERM
-start=$SECONDS
-left() { echo $((TEST_LIMIT_S - (SECONDS - start))); }
-# wait_for LIMIT_S WHAT CMD...: poll CMD each second until it succeeds
-wait_for() {
-    local limit=$1 what=$2 t0=$SECONDS
-    shift 2
-    until "$@" >/dev/null 2>&1; do
-        (((SECONDS - t0) < limit && $(left) > 0)) || fail "timed out: $what (limit ${limit}s; whole test ${TEST_LIMIT_S}s)"
-        sleep 1
-    done
-    step "ok ($((SECONDS - t0))s): $what"
-}
+source "$root/scripts/lib/bounded-wait.sh"
 
 status_json() { compose exec -T learner headstart status --json 2>/dev/null; }
 # Trained frames: `headstart status` in the learner container, or the learner's metrics.jsonl.
