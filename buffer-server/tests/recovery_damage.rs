@@ -29,6 +29,17 @@ fn open(dir: &Path) -> Result<(DemoStore, u64), String> {
     Ok((store, episodes))
 }
 
+/// Why opening `dir` fails; panics naming `what` should it open.
+fn refusal(dir: &Path, what: &str) -> String {
+    match open(dir) {
+        Ok(_) => panic!("{what}: the store opened"),
+        Err(message) => message,
+    }
+}
+
+/// A way to damage a decoded snapshot.
+type Damage = fn(&mut snapshot::Snapshot);
+
 /// A data directory holding three acknowledged batches of one episode each; returns the
 /// log's bytes and the offset where each record ends.
 fn three_batches(dir: &Path) -> (Vec<u8>, Vec<usize>) {
@@ -134,9 +145,7 @@ fn a_damaged_snapshot_is_refused_and_never_panics() {
     for bytes in mutate::mutants(&valid, 4, 1500) {
         let _ = std::fs::remove_file(dir.path().join(wal::FILE_NAME));
         std::fs::write(dir.path().join(snapshot::FILE_NAME), &bytes).unwrap();
-        let message = open(dir.path())
-            .err()
-            .expect("a damaged snapshot is refused");
+        let message = refusal(dir.path(), "a damaged snapshot is refused");
         assert!(message.contains("demos.snapshot is corrupt"), "{message}");
     }
 }
@@ -149,7 +158,7 @@ fn an_inconsistent_snapshot_is_refused_with_what_is_wrong() {
     let source = tempfile::tempdir().unwrap();
     snapshot_bytes(source.path());
     let valid = snapshot::read(source.path()).unwrap().unwrap();
-    let cases: [(&str, fn(&mut snapshot::Snapshot)); 6] = [
+    let cases: [(&str, Damage); 6] = [
         ("repeats id", |s| s.episodes[1].id = s.episodes[0].id),
         ("not below next_episode_id", |s| s.next_episode_id = 0),
         ("keeps 0 rows", |s| s.episodes[0].kept_rows = 0),
@@ -164,7 +173,7 @@ fn an_inconsistent_snapshot_is_refused_with_what_is_wrong() {
         damage(&mut snap);
         let dir = tempfile::tempdir().unwrap();
         snapshot::write(dir.path(), &snap).unwrap();
-        let message = open(dir.path()).err().expect(expected);
+        let message = refusal(dir.path(), expected);
         assert!(message.contains("demos.snapshot is corrupt"), "{message}");
         assert!(message.contains(expected), "{expected}: {message}");
     }
