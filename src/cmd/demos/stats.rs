@@ -26,9 +26,9 @@ pub struct StatsArgs {
     /// Write a dataset card to publish beside the file: `<stem>.md` (provenance, format,
     /// levels, the paper's quality table) and `<stem>-lengths.png` (length histogram), into
     /// DIR (default: the dataset's own directory).
-    #[arg(long, value_name = "DIR", num_args = 0..=1, default_missing_value = "",
+    #[arg(long, value_name = "DIR", num_args = 0..=1,
           conflicts_with_all = ["json", "server", "paper_table"])]
-    pub markdown: Option<PathBuf>,
+    pub markdown: Option<Option<PathBuf>>,
     /// TLS to the --server.
     #[command(flatten)]
     pub tls: crate::cmd::TlsArgs,
@@ -42,16 +42,15 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
     };
     let reader = open_dataset(file)?;
     if let Some(dir) = &args.markdown {
-        let dir = match dir.as_os_str().is_empty() {
-            true => file.parent().map(Path::to_path_buf).unwrap_or_default(),
-            false => dir.clone(),
+        // `--markdown` alone: beside the dataset (a bare file name's folder is ".").
+        let dir = match dir {
+            Some(dir) => dir.as_path(),
+            None => file
+                .parent()
+                .filter(|parent| !parent.as_os_str().is_empty())
+                .unwrap_or(Path::new(".")),
         };
-        let dir = if dir.as_os_str().is_empty() {
-            PathBuf::from(".")
-        } else {
-            dir
-        };
-        let card = super::card::write(file, &reader, &dir)?;
+        let card = super::card::write(file, &reader, dir)?;
         println!(
             "{}",
             json!({

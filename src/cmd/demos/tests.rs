@@ -78,7 +78,7 @@ fn demos_generate_verify_stats_export() {
         server: None,
         json: false,
         paper_table: false,
-        markdown: Some(card_dir.clone()),
+        markdown: Some(Some(card_dir.clone())),
         tls: Default::default(),
     }))
     .unwrap();
@@ -289,4 +289,29 @@ fn demos_bundled_dataset_regenerates_byte_for_byte() {
         "data/O1Dlhb_bot.safetensors is stale"
     );
     verify(&bundled).unwrap();
+}
+
+/// `--markdown` takes its folder or none (then the card goes beside the dataset).
+#[test]
+fn demos_stats_markdown_takes_a_folder_or_none() {
+    use clap::Parser;
+    let markdown = |argv: &[&str]| match crate::Cli::try_parse_from(argv)
+        .unwrap_or_else(|e| panic!("{argv:?}: {e}"))
+        .command
+    {
+        crate::Command::Demos(DemosCommand::Stats(args)) => args.markdown,
+        _ => panic!("{argv:?}: not demos stats"),
+    };
+    let bare = ["headstart", "demos", "stats", "F.safetensors", "--markdown"];
+    assert_eq!(markdown(&bare), Some(None));
+    let with_dir = [
+        "headstart",
+        "demos",
+        "stats",
+        "F.safetensors",
+        "--markdown",
+        "cards",
+    ];
+    assert_eq!(markdown(&with_dir), Some(Some(PathBuf::from("cards"))));
+    assert_eq!(markdown(&bare[..4]), None);
 }
