@@ -9,6 +9,9 @@
 # frames advance; submit the bundled demos, scale the actors to 0, restart the buffer-server
 # service (`docker service update --force`) and check that no acknowledged demo was lost;
 # scale the actors back and check that they and the learner reconnect and frames advance.
+# Every gRPC link of the stack is TLS (docker-stack.yml): the test makes a CA and a server
+# certificate with `headstart certs`, Swarm hands them to the tasks as secrets, and the
+# test checks that the server refuses a plain-text client.
 #
 #   scripts/swarm-test.sh              # exit 0: every check passed; 1: one failed
 #   HEADSTART_BIN=target/debug/headstart scripts/swarm-test.sh   # image from that binary
@@ -53,8 +56,10 @@ fail() {
 }
 
 created_swarm=0 had_gwbridge=1 labels_added=() node=
+tls_dir=$(mktemp -d /tmp/hsswarm-tls.XXXXXX)
 cleanup() {
     local rc=$? t0=$SECONDS
+    rm -rf "$tls_dir"
     step "cleanup: stack rm $stack"
     docker stack rm "$stack" >/dev/null 2>&1 || true
     # stack rm returns at once; its containers and network go away after it.
@@ -87,6 +92,13 @@ step "build image (deploy/build-images.sh)"
 trap cleanup EXIT
 trap 'exit 1' INT TERM
 source "$root/scripts/lib/bounded-wait.sh"
+
+# --- certificates (the stack's secrets) -----------------------------------------------------
+# The name every role dials (tasks.buffer-server) and the probe's 127.0.0.1.
+bin=${HEADSTART_BIN:-$root/target/release/headstart}
+"$bin" certs --out "$tls_dir" --hosts tasks.buffer-server,127.0.0.1 >/dev/null \
+    || fail "headstart certs"
+export HEADSTART_TLS_DIR=$tls_dir
 
 # --- swarm and node labels ----------------------------------------------------------------
 had_gwbridge=0
@@ -146,6 +158,14 @@ wait_for 30 "actor ids are their task slots 1 2 3" ids_are "1 2 3 "
 # The other tasks reach it by its service name over the overlay network, once Swarm routes
 # the service's address to the healthy task.
 wait_for 60 "buffer server reachable from the learner's task (buffer-server:50051)" status_json
+# TLS only: a plain-text client (no CA, a grpc:// address) is refused on its first call,
+# with an error about that address (not a usage error of the command line).
+if plain=$(docker exec "$(one learner)" env -u HEADSTART_TLS_CA headstart status \
+    --server grpc://tasks.buffer-server:50051 --json 2>&1); then
+    fail "the buffer server answered a plain-text client: $plain"
+fi
+grep -q "tasks.buffer-server" <<<"$plain" || fail "plain-text client: unexpected error: $plain"
+step "ok: TLS on every link (a plain-text client is refused)"
 step "submit data/O1Dlhb_bot.safetensors"
 docker exec "$(one buffer-server)" headstart demos submit /work/data/O1Dlhb_bot.safetensors >/dev/null \
     || fail "demos submit"

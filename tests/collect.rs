@@ -43,8 +43,9 @@ envs = 4
     path
 }
 
-/// Runs a collection into `out`; returns the final `stopped` line and the metrics rows.
-fn collect(dir: &Path, out: &Path) -> (Value, Vec<Value>) {
+/// Runs a collection into `out` (with `extra` flags); returns the final `stopped` line and
+/// the metrics rows.
+fn collect(dir: &Path, out: &Path, extra: &[&str]) -> (Value, Vec<Value>) {
     std::fs::create_dir_all(dir).unwrap();
     let config = write_config(dir);
     let run_dir = dir.join("run");
@@ -58,7 +59,10 @@ fn collect(dir: &Path, out: &Path) -> (Value, Vec<Value>) {
             out.to_str().unwrap(),
             "--run-dir",
             run_dir.to_str().unwrap(),
-        ],
+        ]
+        .into_iter()
+        .chain(extra.iter().copied())
+        .collect::<Vec<_>>(),
     );
     let stopped = run.until("stopped");
     assert!(run.child.wait().unwrap().success());
@@ -69,7 +73,7 @@ fn collect(dir: &Path, out: &Path) -> (Value, Vec<Value>) {
 fn collect_exports_the_table_at_each_threshold_reached() {
     let dir = common::scratch("thresholds");
     let out = dir.join("data");
-    let (stopped, rows) = collect(&dir.join("a"), &out);
+    let (stopped, rows) = collect(&dir.join("a"), &out, &[]);
     // 0.99 is out of reach on Empty-5x5 (at least 4 steps: return <= 0.964).
     assert_eq!(stopped["reason"], "total_frames", "{stopped}");
     let collected = stopped["collected"].as_array().unwrap();
@@ -115,9 +119,11 @@ fn collect_exports_the_table_at_each_threshold_reached() {
     let verdict: Value = serde_json::from_slice(&verify.stdout).unwrap();
     assert_eq!(verdict["ok"], true, "{verdict}");
 
-    // The same config and seed collects the same table.
+    // The same config and seed collects the same table, here with TLS between the roles
+    // (certificates made for the run in its run dir).
     let again = dir.join("data-again");
-    collect(&dir.join("b"), &again);
+    collect(&dir.join("b"), &again, &["--tls", "auto"]);
+    assert!(dir.join("b/run/tls/ca.pem").exists());
     let episodes = |path: &Path| -> Vec<_> {
         let mut reader = DatasetReader::open(path).unwrap();
         reader.episodes().map(|e| e.unwrap()).collect()

@@ -47,6 +47,10 @@ pub struct CollectArgs {
     /// The actors' uplink for episodes and rollout chunks.
     #[arg(long, value_enum, default_value = "shm")]
     pub transport: TransportArg,
+    /// TLS between the roles, as `headstart train` takes it (`--tls auto`, or the buffer
+    /// server's --tls-cert/--tls-key and the clients' --tls-ca...).
+    #[command(flatten)]
+    pub tls: super::train_service::tls::ServiceTlsArgs,
 }
 
 /// One export the run is to make.

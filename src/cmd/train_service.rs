@@ -79,7 +79,7 @@ pub fn collect(args: CollectArgs) -> anyhow::Result<()> {
         listen: &args.listen,
         transport: args.transport,
         run_dir: args.run_dir.as_deref(),
-        tls: &tls::ServiceTlsArgs::default(),
+        tls: &args.tls,
     };
     let outcome = service.run(resolved, thresholds.clone(), provenance)?;
     let made: Vec<&str> = outcome
