@@ -36,7 +36,7 @@ enum Command {
     Certs(cmd::certs::CertsArgs),
     /// Check run configs (`configs/*.toml`) and print them resolved, one JSON line each.
     CheckConfig(cmd::check_config::CheckConfigArgs),
-    /// Demonstration datasets: generate, import-npy, verify, stats, export.
+    /// Demonstration datasets: generate, import-npy, import-minari, verify, stats, export, submit.
     #[command(subcommand)]
     Demos(cmd::demos::DemosCommand),
     /// Run environments directly: replay actions on a level, benchmark stepping.

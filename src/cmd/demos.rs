@@ -1,6 +1,7 @@
 //! `headstart demos`: demonstration datasets (docs/datasets.md). Generate them with the
-//! expert bot or a random policy, import the paper's `.npy` buffers, replay-verify them,
-//! print the paper's buffer table, and export back to the paper's layout.
+//! expert bot or a random policy, import the paper's `.npy` buffers or Minari datasets,
+//! replay-verify them, print the paper's buffer table, and export back to the paper's layout
+//! or to Minari.
 
 mod card;
 pub mod client;
@@ -8,6 +9,7 @@ mod export;
 mod generate;
 mod import;
 mod levels;
+mod minari;
 mod stats;
 #[cfg(test)]
 mod tests;
@@ -26,11 +28,13 @@ pub enum DemosCommand {
     Generate(generate::GenerateArgs),
     /// Convert one of the paper's ranking-buffer `.npy` files into a dataset.
     ImportNpy(import::ImportArgs),
+    /// Convert a MiniGrid dataset in Minari's format (a directory or a dataset id) into a dataset.
+    ImportMinari(minari::import::ImportMinariArgs),
     /// Regenerate every episode's level, replay its actions, compare observations and rewards.
     Verify(verify::VerifyArgs),
     /// The paper's buffer table: levels, trajectories per level, mean length and return.
     Stats(stats::StatsArgs),
-    /// Write a dataset in the paper's ranking-buffer `.npy` layout.
+    /// Write a dataset in the paper's ranking-buffer `.npy` layout, or as a Minari dataset.
     Export(export::ExportArgs),
     /// Stream a dataset into a live buffer server (SubmitDemos).
     Submit(client::SubmitArgs),
@@ -40,6 +44,7 @@ pub fn run(command: DemosCommand) -> anyhow::Result<()> {
     match command {
         DemosCommand::Generate(args) => generate::run(&args),
         DemosCommand::ImportNpy(args) => import::run(&args),
+        DemosCommand::ImportMinari(args) => minari::import::run(&args),
         DemosCommand::Verify(args) => verify::run(&args),
         DemosCommand::Stats(args) => stats::run(&args),
         DemosCommand::Export(args) => export::run(&args),
