@@ -71,7 +71,14 @@ fn datasets_minari_collected_import_and_replay() {
         "collect",
         &root,
         "tests/empty/random-v0",
-        &["--env", "MiniGrid-Empty-5x5-v0", "--episodes", "6", "--seed", "10"],
+        &[
+            "--env",
+            "MiniGrid-Empty-5x5-v0",
+            "--episodes",
+            "6",
+            "--seed",
+            "10",
+        ],
     );
     // Both ends occur, so termination and truncation are both mapped.
     assert!(collected["terminated"].as_u64().unwrap() > 0, "{collected}");
@@ -99,7 +106,14 @@ fn datasets_minari_collected_import_and_replay() {
         "dict",
         &root,
         "tests/doorkey/dict-v0",
-        &["--env", "MiniGrid-DoorKey-5x5-v0", "--episodes", "3", "--seed", "40"],
+        &[
+            "--env",
+            "MiniGrid-DoorKey-5x5-v0",
+            "--episodes",
+            "3",
+            "--seed",
+            "40",
+        ],
     );
     let dict_file = dir.join("dict.safetensors");
     let imported = json_of(&headstart(
@@ -170,7 +184,15 @@ fn datasets_minari_exports_load_in_minari() {
     ));
     let out = root.join("headstart/DoorKey-random-v0");
     let out_str = out.to_str().unwrap();
-    let export = ["demos", "export", random.to_str().unwrap(), "--format", "minari", "--out", out_str];
+    let export = [
+        "demos",
+        "export",
+        random.to_str().unwrap(),
+        "--format",
+        "minari",
+        "--out",
+        out_str,
+    ];
     json_of(&headstart(&root, &export));
     let loaded = peer(
         "check-export",
@@ -182,7 +204,13 @@ fn datasets_minari_exports_load_in_minari() {
     let back = dir.join("back.safetensors");
     json_of(&headstart(
         &root,
-        &["demos", "import-minari", out_str, "--out", back.to_str().unwrap()],
+        &[
+            "demos",
+            "import-minari",
+            out_str,
+            "--out",
+            back.to_str().unwrap(),
+        ],
     ));
     assert_replays(&root, &back, &[7, 8, 9]);
 
@@ -203,7 +231,10 @@ fn datasets_minari_unmappable_input_is_refused_by_name() {
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert_eq!(output.status.code(), Some(code), "{args:?}: {stderr}");
         for needle in needles {
-            assert!(stderr.contains(needle), "{args:?}: no {needle:?} in {stderr}");
+            assert!(
+                stderr.contains(needle),
+                "{args:?}: no {needle:?} in {stderr}"
+            );
         }
         // Nothing written, not even a temporary file.
         assert!(!out.exists());
@@ -217,7 +248,13 @@ fn datasets_minari_unmappable_input_is_refused_by_name() {
     peer("cartpole", &root, "tests/cartpole-v0", &[]);
     let cartpole = root.join("tests/cartpole-v0");
     refused(
-        &["demos", "import-minari", "tests/cartpole-v0", "--out", out_str],
+        &[
+            "demos",
+            "import-minari",
+            "tests/cartpole-v0",
+            "--out",
+            out_str,
+        ],
         &[cartpole.to_str().unwrap(), "CartPole-v1"],
         2,
     );
@@ -226,28 +263,57 @@ fn datasets_minari_unmappable_input_is_refused_by_name() {
         "dict",
         &root,
         "tests/empty/extra-v0",
-        &["--env", "MiniGrid-Empty-5x5-v0", "--episodes", "2", "--seed", "3", "--extra-field"],
+        &[
+            "--env",
+            "MiniGrid-Empty-5x5-v0",
+            "--episodes",
+            "2",
+            "--seed",
+            "3",
+            "--extra-field",
+        ],
     );
     refused(
-        &["demos", "import-minari", "tests/empty/extra-v0", "--out", out_str],
+        &[
+            "demos",
+            "import-minari",
+            "tests/empty/extra-v0",
+            "--out",
+            out_str,
+        ],
         &["tests/empty/extra-v0", "episode 0", "observations/carrying"],
         2,
     );
     refused(
-        &["demos", "import-minari", "tests/no-such-v0", "--out", out_str],
+        &[
+            "demos",
+            "import-minari",
+            "tests/no-such-v0",
+            "--out",
+            out_str,
+        ],
         &["tests/no-such-v0", root.to_str().unwrap()],
         2,
     );
     // Without Python's minari the error says what to install and where to point.
     let output = Command::new(EXE)
-        .args(["demos", "import-minari", "tests/cartpole-v0", "--out", out_str])
+        .args([
+            "demos",
+            "import-minari",
+            "tests/cartpole-v0",
+            "--out",
+            out_str,
+        ])
         .env("MINARI_DATASETS_PATH", &root)
         .env("HEADSTART_PYTHON", dir.join("no-python"))
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("HEADSTART_PYTHON") && stderr.contains("minari"), "{stderr}");
+    assert!(
+        stderr.contains("HEADSTART_PYTHON") && stderr.contains("minari"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -275,18 +341,37 @@ fn datasets_minari_export_refuses_levels_minigrid_cannot_rebuild() {
     let out = root.join("headstart/empty-v0");
     let output = headstart(
         &root,
-        &["demos", "export", file.to_str().unwrap(), "--format", "minari", "--out", out.to_str().unwrap()],
+        &[
+            "demos",
+            "export",
+            file.to_str().unwrap(),
+            "--format",
+            "minari",
+            "--out",
+            out.to_str().unwrap(),
+        ],
     );
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("gym021") && stderr.contains(file.to_str().unwrap()), "{stderr}");
+    assert!(
+        stderr.contains("gym021") && stderr.contains(file.to_str().unwrap()),
+        "{stderr}"
+    );
     assert!(!out.exists());
     // A directory that is not <root>/<namespace>/<name>-v<N>.
     let bot = common::workspace().join("data/O1Dlhb_bot.safetensors");
     let flat = dir.join("flat");
     let output = headstart(
         &root,
-        &["demos", "export", bot.to_str().unwrap(), "--format", "minari", "--out", flat.to_str().unwrap()],
+        &[
+            "demos",
+            "export",
+            bot.to_str().unwrap(),
+            "--format",
+            "minari",
+            "--out",
+            flat.to_str().unwrap(),
+        ],
     );
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{stderr}");

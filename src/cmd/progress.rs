@@ -1,5 +1,5 @@
 //! Progress of long commands (`train`, `collect`, `sweep`, `demos generate`, `demos
-//! verify`, `bench learner`, `bench train`, `bench buffer`): on a terminal, one bar on stderr with position, rate and ETA, the command's
+//! verify`, `demos import-minari`, `demos export --format minari`, `bench learner`, `bench train`, `bench buffer`): on a terminal, one bar on stderr with position, rate and ETA, the command's
 //! progress lines printed above it; elsewhere (CI, `docker logs`, a pipe) no bar, the same
 //! lines one by one. The JSON lines on stdout are the same either way.
 //!

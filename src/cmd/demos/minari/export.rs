@@ -64,6 +64,7 @@ pub fn run(mut reader: DatasetReader, file: &Path, out: &Path) -> anyhow::Result
         &[],
     )?;
     let mut env = MiniGridEnv::new(task, rng, order);
+    let bar = crate::cmd::progress::start("export", reader.num_episodes() as u64, "episodes");
     for index in 0..reader.num_episodes() {
         let episode = reader.read_episode(index).map_err(dataset_error)?;
         let minari = match to_minari(&mut env, &episode, &file_name) {
@@ -84,7 +85,9 @@ pub fn run(mut reader: DatasetReader, file: &Path, out: &Path) -> anyhow::Result
             }),
             &[&minari.obs, &minari.actions, &minari.rewards],
         )?;
+        crate::cmd::progress::set(index as u64 + 1, "");
     }
+    drop(bar);
     bridge.send(&json!({ "kind": "end" }), &[])?;
     let written: Written = bridge.read_record()?;
     bridge.finish()?;
@@ -124,11 +127,9 @@ fn dataset_id_of(out: &Path) -> anyhow::Result<String> {
                 .chars()
                 .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
     };
-    let versioned = name
-        .rsplit_once("-v")
-        .is_some_and(|(stem, version)| {
-            word(stem) && !version.is_empty() && version.chars().all(|c| c.is_ascii_digit())
-        });
+    let versioned = name.rsplit_once("-v").is_some_and(|(stem, version)| {
+        word(stem) && !version.is_empty() && version.chars().all(|c| c.is_ascii_digit())
+    });
     if !versioned || !word(&namespace) {
         return Err(bad_input(format!(
             "--out {out_name}: a Minari dataset directory is <root>/<namespace>/<name>-v<N> (e.g. \
@@ -173,7 +174,9 @@ fn to_minari(
         let outcome = env.step(action)?;
         let upstream = order.decode(action).expect("replayed actions are valid");
         minari.actions.push(ActionOrder::Upstream.encode(upstream));
-        minari.rewards.extend_from_slice(&outcome.reward.to_le_bytes());
+        minari
+            .rewards
+            .extend_from_slice(&outcome.reward.to_le_bytes());
         minari.terminated = outcome.terminated;
         minari.truncated = outcome.truncated;
     }
@@ -189,7 +192,12 @@ mod tests {
     fn the_out_directory_names_the_dataset_id() {
         let id = dataset_id_of(Path::new("/nonexistent/datasets/headstart/O1Dlhb-bot-v0"));
         assert_eq!(id.unwrap(), "headstart/O1Dlhb-bot-v0");
-        for bad in ["/nonexistent/x/no-version", "/nonexistent/x/name-v", "/nonexistent/a b/c-v0", "c-v0"] {
+        for bad in [
+            "/nonexistent/x/no-version",
+            "/nonexistent/x/name-v",
+            "/nonexistent/a b/c-v0",
+            "c-v0",
+        ] {
             let error = dataset_id_of(Path::new(bad)).unwrap_err().to_string();
             assert!(error.contains(bad), "{error}");
         }

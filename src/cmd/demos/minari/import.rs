@@ -62,6 +62,7 @@ pub fn run(args: &ImportMinariArgs) -> anyhow::Result<()> {
     };
     let mut writer = DatasetWriter::create(&args.out, metadata).map_err(dataset_error)?;
     let mut unfinished = Vec::new();
+    let bar = crate::cmd::progress::start("import", header.total_episodes as u64, "episodes");
     loop {
         let (id, seed, steps, ended) = match bridge.read_record()? {
             Record::End => break,
@@ -87,6 +88,7 @@ pub fn run(args: &ImportMinariArgs) -> anyhow::Result<()> {
                  cannot be regenerated (collect with env.reset(seed=...) on every episode)"
             )));
         };
+        crate::cmd::progress::advance(format!("{} unfinished", unfinished.len()));
         if !ended {
             // Stopped by its recorder before the env ended it: replay could not check its end.
             unfinished.push(id);
@@ -101,6 +103,7 @@ pub fn run(args: &ImportMinariArgs) -> anyhow::Result<()> {
             })
             .map_err(dataset_error)?;
     }
+    drop(bar);
     bridge.finish()?;
     let written = writer.finish().map_err(dataset_error)?;
     println!(

@@ -138,7 +138,10 @@ mod tests {
         let good = serde_json::json!({"id": "MiniGrid-DoorKey-5x5-v0", "kwargs": {"size": 5},
             "max_episode_steps": null, "additional_wrappers": [{"name": "ImgObsWrapper"}]});
         assert_eq!(
-            task_of(&record(good.clone(), DISCRETE7)).unwrap().info.gym_id,
+            task_of(&record(good.clone(), DISCRETE7))
+                .unwrap()
+                .info
+                .gym_id,
             "MiniGrid-DoorKey-5x5-v0"
         );
         let mut resized = good.clone();
