@@ -101,6 +101,22 @@ fn datasets_minari_collected_import_and_replay() {
     assert_eq!(imported["rng_backend"], "numpy");
     assert_replays(&root, &file, &[10, 11, 12, 13, 14, 15]);
 
+    // 64-bit seeds (what DataCollector's autoseed draws for an unseeded reset) are levels too.
+    let big = u64::MAX - 9;
+    let auto = peer(
+        "collect",
+        &root,
+        "tests/empty/bigseed-v0",
+        &["--env", "MiniGrid-Empty-5x5-v0", "--episodes", "3", "--seed", &big.to_string()],
+    );
+    assert_eq!(auto["seeds"][2], big + 2, "{auto}");
+    let big_file = dir.join("bigseed.safetensors");
+    json_of(&headstart(
+        &root,
+        &["demos", "import-minari", "tests/empty/bigseed-v0", "--out", big_file.to_str().unwrap()],
+    ));
+    assert_replays(&root, &big_file, &[big, big + 1, big + 2]);
+
     // Dict observations (image, direction, mission), by path, on a task with a door and a key.
     let dict = peer(
         "dict",
@@ -293,6 +309,19 @@ fn datasets_minari_unmappable_input_is_refused_by_name() {
             out_str,
         ],
         &["tests/no-such-v0", root.to_str().unwrap()],
+        2,
+    );
+    // Episodes reset without a seed and without minari's autoseed: their levels are unknown. The refusal comes while the
+    // peer still has episodes to send (more than a pipe holds), so it must not wait on it.
+    peer(
+        "collect",
+        &root,
+        "tests/doorkey/unseeded-v0",
+        &["--env", "MiniGrid-DoorKey-5x5-v0", "--episodes", "8", "--seed", "5", "--seeding", "first"],
+    );
+    refused(
+        &["demos", "import-minari", "tests/doorkey/unseeded-v0", "--out", out_str],
+        &["tests/doorkey/unseeded-v0", "episode 1", "seed"],
         2,
     );
     // Without Python's minari the error says what to install and where to point.

@@ -1,7 +1,9 @@
 """The real `minari` package as headstart's peer in tests/minari.rs.
 
-    collect ROOT ID --env ENV --episodes N --seed S   DataCollector around ImgObsWrapper(env),
-                                                       a seeded random policy, reset(seed=S+i)
+    collect ROOT ID --env ENV --episodes N --seed S [--seeding explicit|first]
+                                                       DataCollector around ImgObsWrapper(env),
+                                                       a seeded random policy; reset(seed=S+i),
+                                                       or seed S first and no seed after
     dict ROOT ID --env ENV --episodes N --seed S [--extra-field]
                                                        dict observations (image, direction,
                                                        mission) written with
@@ -49,7 +51,11 @@ def collect(args):
     rng = np.random.default_rng(args.seed)
     ends = {"terminated": 0, "truncated": 0}
     for episode in range(args.episodes):
-        env.reset(seed=args.seed + episode)
+        if args.seeding == "explicit" or episode == 0:
+            env.reset(seed=args.seed + episode)
+        else:  # "first": later episodes continue the env's generator, and with minari's
+            # autoseed (a random 64-bit seed it records) turned off no seed is recorded
+            env.reset(options={"minari_autoseed": False})
         while True:
             _, _, terminated, truncated, _ = env.step(random_action(rng, 7))
             if terminated or truncated:
@@ -58,8 +64,8 @@ def collect(args):
     dataset = env.create_dataset(dataset_id=args.id, algorithm_name="random", author="headstart tests",
                                  author_email="tests@headstart.invalid", code_permalink="tests/minari.rs",
                                  description="tests/minari.rs")
-    print(json.dumps({"episodes": dataset.total_episodes, "steps": dataset.total_steps,
-                      "seeds": [args.seed + e for e in range(args.episodes)], **ends}))
+    seeds = [m.get("seed") for m in dataset.storage.get_episode_metadata(range(dataset.total_episodes))]
+    print(json.dumps({"episodes": dataset.total_episodes, "steps": dataset.total_steps, "seeds": seeds, **ends}))
 
 
 def dict_dataset(args):
@@ -172,6 +178,8 @@ def main():
             command.add_argument("--env", required=True)
             command.add_argument("--episodes", type=int, required=True)
             command.add_argument("--seed", type=int, required=True)
+        if name == "collect":
+            command.add_argument("--seeding", choices=["explicit", "first"], default="explicit")
         if name == "dict":
             command.add_argument("--extra-field", action="store_true")
         if name == "check-export":

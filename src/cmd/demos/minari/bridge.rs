@@ -114,10 +114,17 @@ impl Bridge {
         Err(self.verdict(status.code()))
     }
 
-    /// Stops feeding the peer (it sees a cut stream, removes what it wrote, exits) and waits.
-    pub fn abandon(mut self) {
-        drop(self.stdin.take());
-        let _ = self.child.wait();
+    /// Hangs up both pipes (a writing peer gets a broken pipe, a reading one a cut stream
+    /// and removes what it wrote; either exits) and waits for it.
+    pub fn abandon(self) {
+        let Bridge {
+            mut child,
+            stdout,
+            stdin,
+            ..
+        } = self;
+        drop((stdin, stdout));
+        let _ = child.wait();
     }
 
     /// The error for a stream that broke: the peer's own message when it failed.

@@ -32,7 +32,7 @@ pub struct ImportMinariArgs {
 enum Record {
     Episode {
         id: u64,
-        seed: Option<i64>,
+        seed: Option<u64>,
         steps: usize,
         terminated: bool,
         truncated: bool,
@@ -81,11 +81,11 @@ pub fn run(args: &ImportMinariArgs) -> anyhow::Result<()> {
             .chunks_exact(4)
             .map(|bytes| f32::from_le_bytes(bytes.try_into().expect("4 bytes")))
             .collect();
-        let Some(level_seed) = seed.and_then(|seed| u64::try_from(seed).ok()) else {
+        let Some(level_seed) = seed else {
             bridge.abandon();
             return Err(bad_input(format!(
-                "{dataset}: episode {id}: seed attribute {seed:?} is not a level seed, so its level \
-                 cannot be regenerated (collect with env.reset(seed=...) on every episode)"
+                "{dataset}: episode {id}: no seed attribute, so its level cannot be regenerated \
+                 (collect with DataCollector's default autoseed or env.reset(seed=...))"
             )));
         };
         crate::cmd::progress::advance(format!("{} unfinished", unfinished.len()));
