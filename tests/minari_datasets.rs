@@ -107,13 +107,26 @@ fn datasets_minari_collected_import_and_replay() {
         "collect",
         &root,
         "tests/empty/bigseed-v0",
-        &["--env", "MiniGrid-Empty-5x5-v0", "--episodes", "3", "--seed", &big.to_string()],
+        &[
+            "--env",
+            "MiniGrid-Empty-5x5-v0",
+            "--episodes",
+            "3",
+            "--seed",
+            &big.to_string(),
+        ],
     );
     assert_eq!(auto["seeds"][2], big + 2, "{auto}");
     let big_file = dir.join("bigseed.safetensors");
     json_of(&headstart(
         &root,
-        &["demos", "import-minari", "tests/empty/bigseed-v0", "--out", big_file.to_str().unwrap()],
+        &[
+            "demos",
+            "import-minari",
+            "tests/empty/bigseed-v0",
+            "--out",
+            big_file.to_str().unwrap(),
+        ],
     ));
     assert_replays(&root, &big_file, &[big, big + 1, big + 2]);
 
@@ -317,10 +330,25 @@ fn datasets_minari_unmappable_input_is_refused_by_name() {
         "collect",
         &root,
         "tests/doorkey/unseeded-v0",
-        &["--env", "MiniGrid-DoorKey-5x5-v0", "--episodes", "8", "--seed", "5", "--seeding", "first"],
+        &[
+            "--env",
+            "MiniGrid-DoorKey-5x5-v0",
+            "--episodes",
+            "8",
+            "--seed",
+            "5",
+            "--seeding",
+            "first",
+        ],
     );
     refused(
-        &["demos", "import-minari", "tests/doorkey/unseeded-v0", "--out", out_str],
+        &[
+            "demos",
+            "import-minari",
+            "tests/doorkey/unseeded-v0",
+            "--out",
+            out_str,
+        ],
         &["tests/doorkey/unseeded-v0", "episode 1", "seed"],
         2,
     );
