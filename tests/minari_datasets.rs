@@ -2,8 +2,8 @@
 //! the real `minari` package as the peer on both sides (scripts/python/minari_datasets.py,
 //! run through `HEADSTART_PYTHON`): minari's own `DataCollector` writes what headstart
 //! imports and replays, and `minari.load_dataset` reads what headstart exports, checked
-//! value for value and replayed in minigrid itself. About 20 s on the 2-core machine, most
-//! of it Python importing minari.
+//! value for value and replayed in minigrid itself. 34 s of CPU for the four tests (95 s
+//! wall on the 2-core machine at load 20), most of it Python importing minari and jax.
 
 mod common;
 
