@@ -36,6 +36,10 @@ enum Command {
     Certs(cmd::certs::CertsArgs),
     /// Check run configs (`configs/*.toml`) and print them resolved, one JSON line each.
     CheckConfig(cmd::check_config::CheckConfigArgs),
+    /// A TCP proxy adding a fixed one-way delay each way (test and benchmark tool: the
+    /// stand-in for a long link in scripts/multihost-test.sh).
+    #[command(hide = true)]
+    DelayProxy(cmd::delay_proxy::DelayProxyArgs),
     /// Demonstration datasets: generate, import-npy, verify, stats, export.
     #[command(subcommand)]
     Demos(cmd::demos::DemosCommand),
@@ -75,6 +79,7 @@ fn main() -> ExitCode {
         Command::BufferServer(args) => cmd::buffer_server::run(args),
         Command::Certs(args) => cmd::certs::run(args),
         Command::CheckConfig(args) => cmd::check_config::run(args),
+        Command::DelayProxy(args) => cmd::delay_proxy::run(args),
         Command::Demos(command) => cmd::demos::run(command),
         Command::Learner(args) => cmd::learner::run(args),
         Command::LeaseId(args) => cmd::lease_id::run(args),

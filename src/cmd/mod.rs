@@ -16,6 +16,7 @@ pub mod buffer_server;
 pub mod certs;
 pub mod check_config;
 pub mod collect;
+pub mod delay_proxy;
 pub mod demos;
 pub mod env;
 pub mod env_bench;
