@@ -28,8 +28,13 @@ if docker info >/dev/null 2>&1; then
   # the 2-core machine: swarm part 47-49 s, whole script 60-65 s with the image cached (its own
   # tag, headstart:swarm-test; ~6.5 min the first time, when the base is bootstrapped).
   HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" scripts/swarm-test.sh
+  # Actors on other "hosts" (private Docker networks, one behind the delay proxy): a sync
+  # run's weights equal a single-host `headstart train`'s, then a cut link, a paused buffer
+  # server and a killed actor container, with nothing acknowledged lost. Measured on the
+  # 2-core machine: MEASURED.
+  HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" scripts/multihost-test.sh
 else
-  echo "compose and swarm tests skipped: no Docker engine answers 'docker info' on this machine"
+  echo "compose, swarm and multihost tests skipped: no Docker engine answers 'docker info' on this machine"
 fi
 
 cargo nextest run --workspace --all-targets --locked --no-fail-fast
