@@ -56,7 +56,7 @@ fail() {
 cleanup() {
     local rc=$?
     step "cleanup: containers and networks labelled headstart.multihost=$prefix"
-    [[ -n ${reference_pid:-} ]] && kill "$reference_pid" 2>/dev/null
+    [[ -z ${reference_pid:-} ]] || kill "$reference_pid" 2>/dev/null || true
     multihost_cleanup
     rm -rf "$tmp"
     ((rc == 0)) && step "PASS" || echo "[multihost-test] exit $rc" >&2
@@ -92,15 +92,14 @@ mode = "sync"
 seed = 7
 EOF
 source "$root/scripts/lib/multihost.sh"
+trap cleanup EXIT
+trap 'exit 1' INT TERM
 
 # --- image --------------------------------------------------------------------------------
 command -v docker >/dev/null || { echo "no docker" >&2; exit 1; }
 [[ -x $bin ]] || { echo "no headstart binary at $bin (set HEADSTART_BIN)" >&2; exit 1; }
 step "build image $IMAGE from $bin (deploy/build-images.sh)"
 HEADSTART_BIN=$bin "$root/deploy/build-images.sh"
-
-trap cleanup EXIT
-trap 'exit 1' INT TERM
 source "$root/scripts/lib/bounded-wait.sh"
 
 # --- the single-host reference, on this machine, meanwhile --------------------------------

@@ -31,7 +31,7 @@ if docker info >/dev/null 2>&1; then
   # Actors on other "hosts" (private Docker networks, one behind the delay proxy): a sync
   # run's weights equal a single-host `headstart train`'s, then a cut link, a paused buffer
   # server and a killed actor container, with nothing acknowledged lost. Measured on the
-  # 2-core machine at load average ~20 with a release binary in the image: 81-94 s, plus
+  # 2-core machine at load average ~20 with a release binary in the image: 81-103 s, plus
   # ~25 s for the image build (its own tag, headstart:multihost-test; the base is shared
   # with the compose test). The debug binary's roles are slower: expect more.
   HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" scripts/multihost-test.sh
