@@ -7,7 +7,14 @@
 //!   dropped and counted.
 //!
 //! Either way a request gives up after its timeout (a dead actor never deadlocks the
-//! learner) and returns what is there, marked `timed_out`.
+//! learner) and returns what is there, marked `timed_out`; or, with `require_full` (sync),
+//! takes nothing and returns an empty batch marked `timed_out`, so the learner asks again.
+//!
+//! Sync mode, where a run must repeat over restarts of its roles: the last whole batch
+//! handed out is kept, so a learner restarted from its checkpoint that asks for the same
+//! version again gets the same chunks; a chunk sent again (an actor resends its last
+//! rollout after a reconnect or a restart) is dropped when one of the same (actor, slot,
+//! sequence, version) is queued or its version's batch was handed out already.
 
 use std::sync::Mutex;
 use std::time::Duration;
@@ -21,6 +28,10 @@ use crate::config::{RolloutsConfig, SyncMode};
 #[derive(Debug, Default)]
 struct Inner {
     chunks: Vec<RolloutChunk>,
+    /// Sync mode: the last whole batch handed out, and its version.
+    handed: Option<(u64, RolloutBatch)>,
+    /// Chunks dropped as resends of one already queued or handed out.
+    duplicates_total: u64,
     /// Dropped since the last batch was handed out.
     dropped_since: u64,
     dropped_total: u64,
@@ -35,6 +46,21 @@ pub struct RolloutQueue {
 
 fn chunk_steps(chunk: &RolloutChunk) -> usize {
     chunk.num_steps as usize * chunk.env_slots.len()
+}
+
+impl Inner {
+    /// Sync mode: `chunk` was queued already, or its version's batch went out already.
+    fn is_resend(&self, chunk: &RolloutChunk) -> bool {
+        let handed = self
+            .handed
+            .as_ref()
+            .is_some_and(|(version, _)| chunk.policy_version <= *version);
+        handed
+            || self.chunks.iter().any(|queued| {
+                queued.policy_version == chunk.policy_version
+                    && order_key(queued) == order_key(chunk)
+            })
+    }
 }
 
 fn order_key(chunk: &RolloutChunk) -> (u32, u32, u64) {
@@ -58,9 +84,16 @@ impl RolloutQueue {
         &self.config
     }
 
-    /// Queues a validated chunk; beyond `max_queued_chunks` the oldest is dropped.
-    pub fn push(&self, chunk: RolloutChunk) {
+    /// Queues a validated chunk; beyond `max_queued_chunks` the oldest is dropped. Sync
+    /// mode: a resend of a queued chunk, or of a version already handed out, is dropped;
+    /// false then.
+    pub fn push(&self, chunk: RolloutChunk) -> bool {
         let mut inner = self.inner.lock().expect("rollouts lock");
+        if self.config.mode == SyncMode::Sync && inner.is_resend(&chunk) {
+            inner.duplicates_total += 1;
+            metrics::counter!("headstart_rollout_chunks_resent_total").increment(1);
+            return false;
+        }
         if inner.chunks.len() >= self.config.max_queued_chunks.max(1) {
             inner.chunks.remove(0);
             inner.dropped_since += 1;
@@ -71,6 +104,7 @@ impl RolloutQueue {
         metrics::gauge!("headstart_rollout_chunks_queued").set(inner.chunks.len() as f64);
         drop(inner);
         self.arrived.notify_waiters();
+        true
     }
 
     /// (queued, dropped in total).
@@ -98,6 +132,12 @@ impl RolloutQueue {
     /// Drops stale chunks; takes a batch when enough steps are there (or `force`).
     fn try_take(&self, version: u64, steps: usize, force: bool) -> Option<RolloutBatch> {
         let mut inner = self.inner.lock().expect("rollouts lock");
+        if let Some((handed, batch)) = &inner.handed
+            && *handed == version
+        {
+            // The same version asked again (a learner restarted from its checkpoint).
+            return Some(batch.clone());
+        }
         let before = inner.chunks.len();
         inner.chunks.retain(|c| !self.is_stale(c, version));
         let dropped = (before - inner.chunks.len()) as u64;
@@ -141,19 +181,25 @@ impl RolloutQueue {
         {
             metrics::gauge!("headstart_policy_lag_max").set(lag as f64);
         }
-        Some(RolloutBatch {
+        let batch = RolloutBatch {
             chunks,
             dropped_stale,
             timed_out: available < steps,
-        })
+        };
+        if self.config.mode == SyncMode::Sync && !batch.timed_out {
+            inner.handed = Some((version, batch.clone()));
+        }
+        Some(batch)
     }
 
-    /// The batch for `version`; waits at most `timeout` (or until `shutdown`).
+    /// The batch for `version`; waits at most `timeout` (or until `shutdown`). Then takes
+    /// what is there, or (`require_full`, sync mode) nothing: an empty batch, `timed_out`.
     pub async fn next(
         &self,
         version: u64,
         steps: usize,
         timeout: Duration,
+        require_full: bool,
         shutdown: &CancellationToken,
     ) -> RolloutBatch {
         let deadline = tokio::time::Instant::now() + timeout;
@@ -170,7 +216,63 @@ impl RolloutQueue {
                 _ = shutdown.cancelled() => break,
             }
         }
+        if require_full && self.config.mode == SyncMode::Sync {
+            return RolloutBatch {
+                chunks: Vec::new(),
+                dropped_stale: 0,
+                timed_out: true,
+            };
+        }
         self.try_take(version, steps, true)
             .expect("a forced take always returns a batch")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn chunk(actor_id: u32, version: u64, sequence: u64) -> RolloutChunk {
+        RolloutChunk {
+            policy_version: version,
+            actor_id,
+            env_slots: vec![actor_id * 2, actor_id * 2 + 1],
+            num_steps: 4,
+            sequence,
+            ..Default::default()
+        }
+    }
+
+    fn layout(batch: &RolloutBatch) -> Vec<(u32, u64, u64)> {
+        batch
+            .chunks
+            .iter()
+            .map(|c| (c.actor_id, c.policy_version, c.sequence))
+            .collect()
+    }
+
+    #[tokio::test]
+    async fn resends_are_dropped_and_a_handed_batch_is_handed_again() {
+        let queue = RolloutQueue::new(RolloutsConfig::default());
+        let never = CancellationToken::new();
+        let wait = Duration::from_millis(20);
+        assert!(queue.push(chunk(0, 3, 7)));
+        assert!(!queue.push(chunk(0, 3, 7)), "a resend of a queued chunk");
+        // Half the steps: `require_full` takes nothing, and the chunk stays.
+        let empty = queue.next(3, 16, wait, true, &never).await;
+        assert!(empty.timed_out && empty.chunks.is_empty());
+        assert!(queue.push(chunk(1, 3, 7)));
+        let batch = queue.next(3, 16, wait, true, &never).await;
+        assert!(!batch.timed_out);
+        assert_eq!(layout(&batch), [(0, 3, 7), (1, 3, 7)]);
+        // Asked again (a restarted learner): the same batch; its chunks resent: dropped.
+        assert!(!queue.push(chunk(1, 3, 7)));
+        assert_eq!(queue.next(3, 16, wait, true, &never).await, batch);
+        assert_eq!(queue.counts().0, 0);
+        // The next version goes on as before.
+        assert!(queue.push(chunk(0, 4, 8)));
+        assert!(queue.push(chunk(1, 4, 8)));
+        let next = queue.next(4, 16, wait, true, &never).await;
+        assert_eq!(layout(&next), [(0, 4, 8), (1, 4, 8)]);
     }
 }

@@ -113,11 +113,17 @@ pub async fn prepare(
     let dir = options.data_dir.clone();
     let config = options.config.clone();
     let (store, recovery) = tokio::task::spawn_blocking(move || {
-        DemoStore::open(
+        let (store, recovery) = DemoStore::open(
             &dir,
             config.demos.clone(),
             Validator::new(config.validation.clone()),
-        )
+        )?;
+        // A restart compacts what it replayed at once: a server that keeps crashing before
+        // its periodic snapshot is due never lets the log grow past one interval's records.
+        if recovery.replayed_records > 0 {
+            store.snapshot()?;
+        }
+        Ok::<_, crate::persist::PersistError>((store, recovery))
     })
     .await??;
     let shared = Arc::new(

@@ -61,6 +61,8 @@ impl Shared {
     pub fn new(config: ServerConfig, store: DemoStore, shutdown: CancellationToken) -> Self {
         let uplink = crate::shm::UplinkLedger::open(store.dir());
         let leases = Leases::new(Duration::from_secs(config.lease_timeout_s), Instant::now());
+        // Sync mode: the window as the data dir's commits left it (empty on a first start).
+        let window = store.committed_window();
         Self {
             rollouts: RolloutQueue::new(config.rollouts.clone()),
             config,
@@ -68,7 +70,7 @@ impl Shared {
             weights: WeightsTable::default(),
             actors: Mutex::new(Roster::default()),
             leases: Mutex::new(leases),
-            online_returns: Mutex::new(ReturnWindow::default()),
+            online_returns: Mutex::new(window),
             latest_evaluation: Mutex::new(None),
             accepted_episodes: AtomicU64::new(0),
             uplink,
@@ -112,11 +114,14 @@ impl Shared {
         }
     }
 
-    /// Sync mode, once a learner has published weights: online episodes wait for their
-    /// version's commit (arrival order across actors must not shape the table). Before any
+    /// Sync mode, once a learner has published weights (or, after a restart, once the data
+    /// dir shows a version cycle: staged or committed episodes): online episodes wait for
+    /// their version's commit (arrival order across actors must not shape the table; a
+    /// restarted server sees actors resend before the learner publishes again). Before any
     /// weights there is no version cycle, and async mode keeps arrival order.
     fn stages_online_episodes(&self) -> bool {
-        self.config.rollouts.mode == SyncMode::Sync && self.weights.latest().is_some()
+        self.config.rollouts.mode == SyncMode::Sync
+            && (self.weights.latest().is_some() || self.store.has_version_cycle())
     }
 
     async fn stage(self: &Arc<Self>, episodes: Vec<Episode>) -> Result<SubmitAck, Error> {
@@ -184,8 +189,10 @@ impl Shared {
             Ok::<_, Error>(())
         })?;
         let rows = u64::from(chunk.num_steps) * chunk.env_slots.len() as u64;
-        self.rollouts.push(chunk);
-        metrics::counter!("headstart_rollout_steps_total").increment(rows);
+        // A resend (acknowledged before) is acknowledged again and changes nothing.
+        if self.rollouts.push(chunk) {
+            metrics::counter!("headstart_rollout_steps_total").increment(rows);
+        }
         Ok(SubmitAck { accepted: 1, rows })
     }
 }
@@ -265,10 +272,15 @@ impl BufferServer for BufferService {
                 request.version,
                 request.steps as usize,
                 Duration::from_millis(timeout_ms),
+                request.require_full,
                 &self.shared.shutdown,
             )
             .await;
-        self.shared.commit_online_episodes(request.version).await?;
+        // A `require_full` request that timed out took nothing: the version's episodes wait
+        // for its whole batch (a missing actor's episodes are still to come).
+        if !(request.require_full && batch.timed_out) {
+            self.shared.commit_online_episodes(request.version).await?;
+        }
         Ok(Response::new(batch))
     }
 

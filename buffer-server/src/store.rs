@@ -11,12 +11,17 @@
 //! in the table) and commit each policy version's episodes as one batch in canonical order
 //! ([`DemoStore::commit_through`], logged as a `Commit` record), so the table does not
 //! depend on which actor's call arrived first; replay and snapshots keep what is staged.
+//! An actor sends one batch per version, and sends it again after a reconnect or a
+//! restart (it cannot tell whether the first reached the log): staging drops episodes of
+//! an (actor, version) already staged or of a version already committed, so a resend
+//! changes nothing and is acknowledged as the first was.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use headstart_proto::v1::{Episode, EpisodeBatch};
+use headstart_proto::window::ReturnWindow;
 use prost::Message;
 
 use crate::config::DemosConfig;
@@ -36,6 +41,11 @@ struct Writer {
     next_seq: u64,
     /// Sync mode: acknowledged online episodes not yet in the table, in arrival order.
     staged: Vec<Episode>,
+    /// Sync mode: the newest version whose staged episodes were committed.
+    committed_through: Option<u64>,
+    /// Sync mode: the training-return window the commits filled, kept with the table so a
+    /// restarted server reports the `return_mean100` of a server that never stopped.
+    window: ReturnWindow,
 }
 
 impl Writer {
@@ -100,6 +110,37 @@ pub(crate) fn apply_commit(
     committed
 }
 
+/// Adds committed episodes' returns to `window`, as the service's window takes them
+/// (every task here rewards only success, so a positive return is a success).
+pub(crate) fn push_returns(window: &mut ReturnWindow, returns: &[f64]) {
+    for &r in returns {
+        window.push(r, r > 0.0);
+    }
+}
+
+/// `episodes` less those a resend repeats: of an (actor, version) already staged, or of a
+/// version already committed.
+fn drop_resent(writer: &Writer, mut episodes: Vec<Episode>) -> Vec<Episode> {
+    let staged: std::collections::BTreeSet<(u32, u64)> = writer
+        .staged
+        .iter()
+        .map(|e| (e.actor_id, e.policy_version))
+        .collect();
+    let before = episodes.len();
+    episodes.retain(|e| {
+        writer
+            .committed_through
+            .is_none_or(|through| e.policy_version > through)
+            && !staged.contains(&(e.actor_id, e.policy_version))
+    });
+    let dropped = before - episodes.len();
+    if dropped > 0 {
+        metrics::counter!("headstart_staged_episodes_resent_total").increment(dropped as u64);
+        tracing::debug!(dropped, "dropped resent online episodes");
+    }
+    episodes
+}
+
 #[derive(Debug)]
 pub struct DemoStore {
     dir: PathBuf,
@@ -133,6 +174,8 @@ impl DemoStore {
             validator,
             next_seq,
             staged,
+            committed_through,
+            window,
             recovery,
         } = recover::recover(dir, config, validator)?;
         let store = Self {
@@ -141,6 +184,8 @@ impl DemoStore {
                 wal,
                 next_seq,
                 staged,
+                committed_through,
+                window,
             }),
             table: Mutex::new(table),
             validator: Mutex::new(validator),
@@ -199,9 +244,15 @@ impl DemoStore {
 
     /// Sync mode: validates `episodes` (online, one call) and logs them durably, but holds
     /// them out of the table until [`Self::commit_through`] their policy version.
+    /// Episodes of an (actor, version) staged already, or of a committed version, are a
+    /// resend: dropped (the outcome counts only what was staged now).
     pub fn stage(&self, episodes: Vec<Episode>) -> Result<InsertOutcome, Error> {
         let mut writer = self.writer.lock().expect("writer lock");
         let schema = self.check(&episodes, Origin::Online)?;
+        let episodes = drop_resent(&writer, episodes);
+        if episodes.is_empty() {
+            return Ok(InsertOutcome::default());
+        }
         let batch = EpisodeBatch { episodes };
         writer.log(RecordKind::StagedEpisodes, &batch.encode_to_vec())?;
         let outcome = InsertOutcome {
@@ -228,11 +279,13 @@ impl DemoStore {
         // commits are durable as staged records, a restart replays them as staged, and the
         // next commit applies them in the same canonical per-version order.
         writer.log_unsynced(RecordKind::Commit, &version.to_le_bytes())?;
+        writer.committed_through = writer.committed_through.max(Some(version));
         let committed = apply_commit(
             &mut writer.staged,
             version,
             &mut self.table.lock().expect("table lock"),
         );
+        push_returns(&mut writer.window, &committed.returns);
         drop(writer);
         let outcome = &committed.outcome;
         metrics::counter!("headstart_demos_inserted_episodes_total", "source" => "online")
@@ -243,6 +296,18 @@ impl DemoStore {
         metrics::counter!("headstart_demos_rescored_episodes_total").increment(outcome.rescored);
         self.publish_gauges();
         Ok(committed)
+    }
+
+    /// Sync mode: episodes were staged or committed here (a version cycle ran, before a
+    /// restart too).
+    pub fn has_version_cycle(&self) -> bool {
+        let writer = self.writer.lock().expect("writer lock");
+        writer.committed_through.is_some() || !writer.staged.is_empty()
+    }
+
+    /// Sync mode: the training-return window the commits filled (restored on restart).
+    pub fn committed_window(&self) -> ReturnWindow {
+        self.writer.lock().expect("writer lock").window.clone()
     }
 
     /// Online episodes acknowledged but not yet committed.
@@ -326,6 +391,9 @@ impl DemoStore {
                     .unwrap_or_default(),
                 num_actions: schema.as_ref().map_or(0, |s| s.num_actions),
                 staged: writer.staged.clone(),
+                committed_through: writer.committed_through,
+                window_returns: writer.window.returns().collect(),
+                window_total: writer.window.total,
             }
         });
         let written = snapshot::write(&self.dir, &snap)?;

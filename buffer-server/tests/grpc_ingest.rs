@@ -264,6 +264,7 @@ async fn codes_of_every_guarded_call(
                             version: 0,
                             steps: 1,
                             timeout_ms: 1,
+                            require_full: false,
                         },
                         a,
                     ))

@@ -160,6 +160,7 @@ async fn sync_rollouts_are_exact_ordered_and_never_deadlock() {
                     version: 1,
                     steps: 16,
                     timeout_ms: 60_000,
+                    require_full: false,
                 })
                 .await
                 .unwrap()
@@ -193,6 +194,7 @@ async fn sync_rollouts_are_exact_ordered_and_never_deadlock() {
             version: 2,
             steps: 16,
             timeout_ms: 200,
+            require_full: false,
         })
         .await
         .unwrap()
@@ -231,6 +233,7 @@ async fn async_rollouts_take_the_freshest_and_drop_the_stale() {
             version: 5,
             steps: 8,
             timeout_ms: 10_000,
+            require_full: false,
         })
         .await
         .unwrap()
@@ -338,6 +341,7 @@ async fn sync_mode_return_window_does_not_depend_on_arrival_order() {
                 version: 1,
                 steps: 1,
                 timeout_ms: 50,
+                require_full: false,
             })
             .await
             .unwrap();

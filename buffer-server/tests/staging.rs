@@ -134,3 +134,55 @@ fn a_commit_lost_in_a_crash_leaves_its_episodes_staged_for_the_next() {
     store.commit_through(1).unwrap();
     assert_eq!(content(&store), want);
 }
+
+/// An actor sends its last rollout's episodes again after a reconnect or a restart (it
+/// cannot tell whether they reached the log): a batch of an (actor, version) staged
+/// already, or of a committed version, changes nothing, before and after a restart and a
+/// snapshot; the commits' return window comes back with the table.
+#[test]
+fn resent_episodes_change_nothing_and_the_return_window_survives_restarts() {
+    let version0 = vec![
+        online(3, &[1, 2, 3], 0.0, 0, 0),
+        online(1, &[4, 5], 1.0, 0, 0),
+    ];
+    let other_actor = vec![online(2, &[6], 0.5, 0, 1)];
+    let version1 = vec![online(4, &[7], 1.0, 1, 0)];
+    let reference = tempfile::tempdir().unwrap();
+    let store = open(reference.path());
+    store.stage(version0.clone()).unwrap();
+    store.stage(other_actor.clone()).unwrap();
+    store.commit_through(0).unwrap();
+    store.stage(version1.clone()).unwrap();
+    store.commit_through(1).unwrap();
+    let want = (content(&store), store.committed_window());
+    assert_eq!(want.1.total, 4);
+
+    let dir = tempfile::tempdir().unwrap();
+    let store = open(dir.path());
+    store.stage(version0.clone()).unwrap();
+    let resent = store.stage(version0.clone()).unwrap();
+    assert_eq!(
+        resent.episodes, 0,
+        "a staged (actor, version) again is dropped"
+    );
+    assert_eq!(store.staged_episodes(), 2);
+    store.stage(other_actor.clone()).unwrap();
+    store.commit_through(0).unwrap();
+    // After the commit, and after a restart, version 0's episodes are a resend.
+    assert_eq!(store.stage(other_actor.clone()).unwrap().episodes, 0);
+    drop(store);
+    let store = open(dir.path());
+    assert_eq!(store.stage(version0.clone()).unwrap().episodes, 0);
+    assert_eq!(store.staged_episodes(), 0);
+    store.stage(version1.clone()).unwrap();
+    store.snapshot().unwrap();
+    drop(store);
+    let store = open(dir.path());
+    assert_eq!(store.stage(version1).unwrap().episodes, 0);
+    store.commit_through(1).unwrap();
+    store.snapshot().unwrap();
+    drop(store);
+    let store = open(dir.path());
+    assert_eq!(store.stage(other_actor).unwrap().episodes, 0);
+    assert_eq!((content(&store), store.committed_window()), want);
+}

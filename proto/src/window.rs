@@ -51,6 +51,11 @@ impl ReturnWindow {
         self.total += 1;
     }
 
+    /// The returns in the window, oldest first.
+    pub fn returns(&self) -> impl Iterator<Item = f64> + '_ {
+        self.returns.iter().copied()
+    }
+
     /// Episodes in the window now (at most the capacity).
     pub fn len(&self) -> usize {
         self.returns.len()

@@ -168,6 +168,7 @@ impl Learner {
             version,
             steps: steps as u32,
             timeout_ms: 120_000,
+            require_full: false,
         };
         self.runtime
             .block_on(self.client.next_rollout(request))

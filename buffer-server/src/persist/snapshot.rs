@@ -58,6 +58,15 @@ pub struct Snapshot {
     /// Sync mode: online episodes acknowledged but not yet committed, in arrival order.
     #[prost(message, repeated, tag = "10")]
     pub staged: Vec<Episode>,
+    /// Sync mode: the newest committed version (a resend of its episodes is dropped).
+    #[prost(uint64, optional, tag = "11")]
+    pub committed_through: Option<u64>,
+    /// Sync mode: the training-return window the commits filled (`return_mean100`), oldest
+    /// first, and how many committed episodes ever entered it.
+    #[prost(double, repeated, tag = "12")]
+    pub window_returns: Vec<f64>,
+    #[prost(uint64, tag = "13")]
+    pub window_total: u64,
 }
 
 fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> PersistError + use<> {

@@ -9,7 +9,9 @@ use std::path::Path;
 use headstart_proto::v1::{Episode, EpisodeBatch};
 use prost::Message;
 
-use super::{Recovery, apply_commit};
+use headstart_proto::window::ReturnWindow;
+
+use super::{Recovery, apply_commit, push_returns};
 use crate::config::DemosConfig;
 use crate::demos::{DemoTable, Origin};
 use crate::persist::PersistError;
@@ -24,6 +26,8 @@ pub(super) struct Recovered {
     pub validator: Validator,
     pub next_seq: u64,
     pub staged: Vec<Episode>,
+    pub committed_through: Option<u64>,
+    pub window: ReturnWindow,
     pub recovery: Recovery,
 }
 
@@ -35,12 +39,18 @@ pub(super) fn recover(
 ) -> Result<Recovered, PersistError> {
     let mut recovery = Recovery::default();
     let mut staged = Vec::new();
+    let mut committed_through = None;
+    let mut window = ReturnWindow::default();
     let (mut table, mut next_seq) = match snapshot::read(dir)? {
         None => (DemoTable::new(config.clone()), 0),
         Some(snap) => {
             check_snapshot(&dir.join(snapshot::FILE_NAME), &snap, &mut validator)?;
             recovery.snapshot_episodes = snap.episodes.len() as u64;
             staged = snap.staged;
+            committed_through = snap.committed_through;
+            // The window's last `window_returns.len()` entries; `total` counts them all.
+            push_returns(&mut window, &snap.window_returns);
+            window.total = snap.window_total.max(window.total);
             let table = DemoTable::restore(
                 config.clone(),
                 snap.count_keys.into_iter().zip(snap.count_values),
@@ -72,7 +82,10 @@ pub(super) fn recover(
             let version: [u8; 8] = record.payload[..]
                 .try_into()
                 .map_err(|_| corrupt(format!("record {}: a commit holds 8 bytes", record.seq)))?;
-            apply_commit(&mut staged, u64::from_le_bytes(version), &mut table);
+            let version = u64::from_le_bytes(version);
+            let committed = apply_commit(&mut staged, version, &mut table);
+            push_returns(&mut window, &committed.returns);
+            committed_through = committed_through.max(Some(version));
             next_seq = record.seq + 1;
             recovery.replayed_records += 1;
             continue;
@@ -111,6 +124,8 @@ pub(super) fn recover(
         validator,
         next_seq,
         staged,
+        committed_through,
+        window,
         recovery,
     })
 }
