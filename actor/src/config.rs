@@ -64,6 +64,9 @@ pub struct ActorConfig {
     pub role: Role,
     pub heartbeat_interval: Duration,
     pub backoff: Backoff,
+    /// Rollout actors: keep the slots' state here after every rollout, and take it up on
+    /// start ([`crate::resume`]), so a restarted process goes on where this one stood.
+    pub state_dir: Option<std::path::PathBuf>,
 }
 
 impl ActorConfig {
@@ -93,6 +96,7 @@ impl ActorConfig {
             },
             heartbeat_interval: Duration::from_secs(1),
             backoff: Backoff::default(),
+            state_dir: None,
         }
     }
 

@@ -30,6 +30,10 @@ pub enum ActorError {
         call: &'static str,
         status: tonic::Status,
     },
+    /// The durable state (`--state-dir`) cannot be written, or the file found there cannot
+    /// be taken up.
+    #[error("actor state: {0}")]
+    State(String),
     /// An invariant of the actor itself broke (a bug, not bad input).
     #[error("internal: {0}")]
     Internal(String),

@@ -18,6 +18,7 @@ pub mod env;
 pub mod error;
 pub mod evaluate;
 pub mod policy;
+pub mod resume;
 pub mod rng;
 pub mod rollout;
 pub mod service;

@@ -6,7 +6,10 @@
 //! acknowledgement), or with `ActorConfig::shm` over the buffer server's shared-memory
 //! uplink, acknowledged through heartbeats ([`crate::uplink`]). Either way the episodes of
 //! a rollout go before its chunk, and data is kept until acknowledged and resent after a
-//! reconnect.
+//! reconnect. In sync mode the last rollout is also sent again on every new connection,
+//! acknowledged or not (a restarted server lost its rollout queue; it drops what it has),
+//! and with `ActorConfig::state_dir` it is kept on disk with the slots' state
+//! ([`crate::resume`]), so a restarted process sends it again and goes on from there.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -79,6 +82,11 @@ pub enum ActorEvent {
         steps: u64,
         episodes: usize,
     },
+    /// The slots were taken up from `--state-dir`: the last rollout was of `policy_version`.
+    Resumed {
+        policy_version: u64,
+        next_sequence: u64,
+    },
     Evaluation(Evaluation),
 }
 
@@ -112,13 +120,25 @@ pub async fn run_with_events(
         Role::Rollout { .. } => slot_rng,
         Role::Evaluator { .. } => eval_slot_rng,
     };
-    let slots = Slots::new(
+    let mut slots = Slots::new(
         info,
         config.actor_id,
         config.first_slot()?,
         config.num_envs,
         |slot| make_rng(seed, slot),
     );
+    if config.state_dir.is_some() && env.slot_states().is_none() {
+        return Err(ActorError::Config(format!(
+            "--state-dir: {} cannot be restored after a restart (only MiniGrid can)",
+            config.task
+        )));
+    }
+    let restored = match (&config.role, &config.state_dir) {
+        (Role::Rollout { .. }, Some(dir)) => {
+            crate::resume::load(dir, &config, env.as_mut(), &mut slots)?
+        }
+        _ => None,
+    };
     let (policies, _) = watch::channel(None);
     let mut state = State {
         worker: Some(Worker { env, slots }),
@@ -128,11 +148,33 @@ pub async fn run_with_events(
             .as_deref()
             .map(|name| Outbox::new(name, config.actor_id)),
         last_version: None,
+        last_rollout: None,
         report: ActorReport::default(),
         delay: config.backoff.initial,
         initial_delay: config.backoff.initial,
         progress: Arc::new(Progress::default()),
     };
+    if let Some(restored) = restored {
+        tracing::info!(
+            version = restored.version,
+            next_sequence = restored.chunk.sequence + 1,
+            "slots taken up from the state dir"
+        );
+        emit(
+            &events,
+            ActorEvent::Resumed {
+                policy_version: restored.version,
+                next_sequence: restored.chunk.sequence + 1,
+            },
+        );
+        state.last_version = Some(restored.version);
+        state
+            .progress
+            .version
+            .store(restored.version, Ordering::Relaxed);
+        // Sent again as any last rollout is on a new connection (the server drops a copy).
+        state.last_rollout = Some((restored.episodes, restored.chunk));
+    }
     loop {
         if shutdown.is_cancelled() {
             break;
@@ -171,6 +213,8 @@ struct Worker {
 struct Pending {
     episodes: Option<EpisodeBatch>,
     chunk: Option<RolloutChunk>,
+    /// A copy of the last rollout sent again on a new connection: not counted again.
+    resend: bool,
 }
 
 #[derive(Default)]
@@ -187,6 +231,9 @@ struct State {
     outbox: Option<Outbox>,
     /// Version of the last rollout collected (or evaluation run).
     last_version: Option<u64>,
+    /// Sync mode: the last rollout collected (its episodes and chunk), sent again on every
+    /// new connection until the next one replaces it.
+    last_rollout: Option<(Option<EpisodeBatch>, RolloutChunk)>,
     report: ActorReport,
     delay: Duration,
     initial_delay: Duration,
@@ -280,6 +327,7 @@ async fn session(
                 None => None,
             };
             let exit = rollouts(
+                config,
                 client,
                 &mut publisher,
                 limits,
@@ -477,6 +525,7 @@ async fn submit_grpc(
     state: &mut State,
 ) -> Result<(), Ended> {
     let mut sent_episodes = 0;
+    let resend = state.pending.resend;
     // Episodes first, so the demos table holds them before the learner's BC on this batch.
     if let Some(batch) = state.pending.episodes.take() {
         let count = batch.episodes.len() as u64;
@@ -487,7 +536,9 @@ async fn submit_grpc(
             },
             _ = shutdown.cancelled() => return Err(Ok(Exit::Done)),
         }
-        state.report.episodes += count;
+        if !resend {
+            state.report.episodes += count;
+        }
         sent_episodes = count;
     }
     if let Some(chunk) = state.pending.chunk.take() {
@@ -497,6 +548,10 @@ async fn submit_grpc(
                 return Err(settle(rpc_failure("SubmitRollouts", status)));
             },
             _ = shutdown.cancelled() => return Err(Ok(Exit::Done)),
+        }
+        state.pending.resend = false;
+        if resend {
+            return Ok(());
         }
         let steps = u64::from(chunk.num_steps) * chunk.env_slots.len() as u64;
         account_rollout(
@@ -542,6 +597,7 @@ async fn submit_shm(
     for sent in acknowledged {
         match sent {
             Sent::Episodes { count } => state.report.episodes += count,
+            Sent::Resent => {}
             Sent::Rollout {
                 policy_version,
                 chunk_sequence,
@@ -569,6 +625,7 @@ async fn submit_shm(
 
 #[allow(clippy::too_many_arguments)] // one session's state, borrowed for its lifetime
 async fn rollouts(
+    config: &ActorConfig,
     mut client: Client,
     publisher: &mut Option<AnyPublisher>,
     limits: RolloutLimits,
@@ -581,6 +638,24 @@ async fn rollouts(
     // shm: a new connection asks what the server has applied, then resends the rest of the
     // outbox from its oldest message; the server drops a resent message it has counted.
     let mut next_shm = 0;
+    // Sync mode: the last rollout again, unless it is still to be delivered (a restarted
+    // server lost its rollout queue and waits for it; a live one drops the copy).
+    if limits.mode == SyncMode::Sync
+        && let Some((episodes, chunk)) = state.last_rollout.clone()
+    {
+        match state.outbox.as_mut() {
+            Some(outbox) if outbox.is_empty() => outbox.push_resend(episodes, chunk),
+            Some(_) => {}
+            None if state.pending.chunk.is_none() => {
+                state.pending = Pending {
+                    episodes,
+                    chunk: Some(chunk),
+                    resend: true,
+                };
+            }
+            None => {}
+        }
+    }
     loop {
         let rollouts_before = state.report.rollouts;
         let delivered = match publisher.as_mut() {
@@ -629,8 +704,27 @@ async fn rollouts(
             .take()
             .expect("the worker is home between rollouts");
         let steps = limits.steps;
+        let saving = config.state_dir.clone().map(|dir| (dir, config.clone()));
         let (worker, collected) = tokio::task::spawn_blocking(move || {
-            let collected = collect_rollout(worker.env.as_mut(), &policy, &mut worker.slots, steps);
+            let collected = collect_rollout(worker.env.as_mut(), &policy, &mut worker.slots, steps)
+                .and_then(|collected| {
+                    // On disk before any of it is sent: a restart resends exactly this.
+                    if let Some((dir, config)) = &saving {
+                        let episodes = (!collected.episodes.is_empty()).then(|| EpisodeBatch {
+                            episodes: collected.episodes.clone(),
+                        });
+                        crate::resume::save(
+                            dir,
+                            config,
+                            worker.env.as_ref(),
+                            &worker.slots,
+                            collected.chunk.policy_version,
+                            episodes.as_ref(),
+                            &collected.chunk,
+                        )?;
+                    }
+                    Ok(collected)
+                });
             (worker, collected)
         })
         .await?;
@@ -645,11 +739,17 @@ async fn rollouts(
         let episodes = (!collected.episodes.is_empty()).then(|| EpisodeBatch {
             episodes: collected.episodes,
         });
+        if limits.mode == SyncMode::Sync {
+            state.last_rollout = Some((episodes.clone(), collected.chunk.clone()));
+        }
         match state.outbox.as_mut() {
             Some(outbox) => outbox.push_rollout(episodes, collected.chunk),
             None => {
-                state.pending.episodes = episodes;
-                state.pending.chunk = Some(collected.chunk);
+                state.pending = Pending {
+                    episodes,
+                    chunk: Some(collected.chunk),
+                    resend: false,
+                };
             }
         }
     }

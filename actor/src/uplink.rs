@@ -46,6 +46,8 @@ pub enum Sent {
         /// Episodes sent just before it (the same rollout).
         episodes: u64,
     },
+    /// A copy of a rollout already counted, sent again on a new connection.
+    Resent,
 }
 
 /// What the acknowledgement polls report as the actor's liveness (they are heartbeats).
@@ -131,6 +133,15 @@ impl Outbox {
             episodes: count,
         };
         self.push(bulk_message::Kind::Rollout(Box::new(chunk)), sent);
+    }
+
+    /// Queues a rollout counted already (a copy for a new connection): its
+    /// acknowledgement counts nothing.
+    pub fn push_resend(&mut self, episodes: Option<EpisodeBatch>, chunk: RolloutChunk) {
+        if let Some(batch) = episodes {
+            self.push(bulk_message::Kind::Episodes(batch), Sent::Resent);
+        }
+        self.push(bulk_message::Kind::Rollout(Box::new(chunk)), Sent::Resent);
     }
 
     fn address(&self) -> String {

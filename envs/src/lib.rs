@@ -7,4 +7,4 @@ pub mod procgen;
 pub mod vector;
 
 pub use error::EnvError;
-pub use vector::{EpisodeRecord, VecEnv};
+pub use vector::{EpisodeRecord, Replayed, SlotState, VecEnv};

@@ -4,7 +4,27 @@
 //! Buffers are owned by the env and reused every step (no allocation per step in steady
 //! state); slices returned here stay valid until the next `step`/`reset`.
 
+use rand_pcg::Pcg64;
+
 use crate::EnvError;
+
+/// Where one slot stands between two steps, less its episode's actions: its level
+/// sampler's generator (after drawing the current level) and the current level. With the
+/// actions taken since that level began, [`VecEnv::restore_slot`] rebuilds the slot
+/// exactly (MiniGrid is a function of the level seed and the actions).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SlotState {
+    pub sampler: Pcg64,
+    pub level_seed: u64,
+}
+
+/// A slot rebuilt by [`VecEnv::restore_slot`]: its episode so far, step by step.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Replayed {
+    /// The observation before each replayed action, concatenated.
+    pub observations: Vec<u8>,
+    pub rewards: Vec<f32>,
+}
 
 /// One finished episode of one env slot, reported once, right after the step that ended it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,4 +83,22 @@ pub trait VecEnv {
     }
     /// Episodes that finished during the last step (empty most steps).
     fn finished_episodes(&self) -> &[EpisodeRecord];
+    /// Each slot's [`SlotState`], for a process that must come back where it stopped;
+    /// None where the env cannot be rebuilt (Procgen draws levels inside libenv).
+    fn slot_states(&self) -> Option<Vec<SlotState>> {
+        None
+    }
+    /// Puts slot `env_index` back in `state` and replays `actions` (the episode's so far,
+    /// none ending it); returns what the replay observed.
+    fn restore_slot(
+        &mut self,
+        env_index: usize,
+        state: &SlotState,
+        actions: &[u8],
+    ) -> Result<Replayed, EnvError> {
+        let _ = (env_index, state, actions);
+        Err(EnvError::InvalidState(
+            "this env cannot restore a slot (only MiniGrid can)".into(),
+        ))
+    }
 }

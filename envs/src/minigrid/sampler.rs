@@ -77,6 +77,16 @@ impl LevelSampler {
         self.range
     }
 
+    /// The generator as it stands (the next draws follow from it).
+    pub fn generator(&self) -> &Pcg64 {
+        &self.rng
+    }
+
+    /// Continues from `rng`, a [`Self::generator`] of this sampler's stream.
+    pub fn set_generator(&mut self, rng: Pcg64) {
+        self.rng = rng;
+    }
+
     /// The next episode's level.
     pub fn sample(&mut self) -> u64 {
         self.range.start + self.rng.random_range(0..self.range.count)

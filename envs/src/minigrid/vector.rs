@@ -7,7 +7,7 @@ use super::observation::{IMAGE_BYTES, VIEW_SIZE};
 use super::rng::RngKind;
 use super::sampler::{LevelSampler, SeedRange};
 use super::task::Task;
-use crate::{EnvError, EpisodeRecord, VecEnv};
+use crate::{EnvError, EpisodeRecord, Replayed, SlotState, VecEnv};
 
 /// How to build a [`MiniGridVecEnv`].
 #[derive(Debug, Clone, Copy)]
@@ -214,5 +214,75 @@ impl VecEnv for MiniGridVecEnv {
 
     fn finished_episodes(&self) -> &[EpisodeRecord] {
         &self.finished
+    }
+
+    fn slot_states(&self) -> Option<Vec<SlotState>> {
+        Some(
+            self.slots
+                .iter()
+                .map(|slot| SlotState {
+                    sampler: slot.sampler.generator().clone(),
+                    level_seed: slot.level_seed,
+                })
+                .collect(),
+        )
+    }
+
+    fn restore_slot(
+        &mut self,
+        env_index: usize,
+        state: &SlotState,
+        actions: &[u8],
+    ) -> Result<Replayed, EnvError> {
+        let count = self.slots.len();
+        let slot = self
+            .slots
+            .get_mut(env_index)
+            .ok_or_else(|| EnvError::InvalidState(format!("slot {env_index} of {count} envs")))?;
+        if !slot.sampler.range().contains(state.level_seed) {
+            return Err(EnvError::InvalidState(format!(
+                "slot {env_index}: level {} is outside the training levels",
+                state.level_seed
+            )));
+        }
+        slot.sampler.set_generator(state.sampler.clone());
+        slot.level_seed = state.level_seed;
+        slot.env.reset(state.level_seed)?;
+        slot.episode_return = 0.0;
+        slot.length = 0;
+        let mut replayed = Replayed {
+            observations: Vec::with_capacity(actions.len() * IMAGE_BYTES),
+            rewards: Vec::with_capacity(actions.len()),
+        };
+        let mut image = [0u8; IMAGE_BYTES];
+        for (step, &code) in actions.iter().enumerate() {
+            let action = self.action_order.decode(code).ok_or_else(|| {
+                EnvError::InvalidState(format!(
+                    "slot {env_index}, step {step}: action {code} is out of range"
+                ))
+            })?;
+            slot.env.write_image(&mut image);
+            replayed.observations.extend_from_slice(&image);
+            let outcome = slot.env.step_action(action);
+            if outcome.terminated || outcome.truncated {
+                return Err(EnvError::InvalidState(format!(
+                    "slot {env_index}, step {step}: the replayed episode ends there, before its last action"
+                )));
+            }
+            slot.episode_return += outcome.reward;
+            slot.length += 1;
+            replayed.rewards.push(outcome.reward as f32);
+        }
+        let start = env_index * IMAGE_BYTES;
+        let observation: &mut [u8; IMAGE_BYTES] = (&mut self.observations
+            [start..start + IMAGE_BYTES])
+            .try_into()
+            .expect("slot-sized chunk");
+        slot.env.write_image(observation);
+        self.level_seeds[env_index] = state.level_seed;
+        self.rewards[env_index] = 0.0;
+        self.terminated[env_index] = false;
+        self.truncated[env_index] = false;
+        Ok(replayed)
     }
 }
