@@ -67,6 +67,10 @@ pub struct LearnerArgs {
     /// How long one NextRollout waits for missing actors before taking what is there.
     #[arg(long, default_value_t = 30_000)]
     pub rollout_timeout_ms: u32,
+    /// Sync mode: never train on a partial batch; after the timeout ask again (for a run
+    /// whose dead actors are restarted: it stays a function of its seed).
+    #[arg(long)]
+    pub require_full_batches: bool,
     /// Where `metrics.jsonl` and `checkpoints/latest.safetensors` go; a checkpoint found
     /// there is resumed from.
     #[arg(long)]
@@ -199,6 +203,7 @@ pub(crate) fn service(args: LearnerArgs) -> anyhow::Result<(ServiceConfig, Hooks
         updates: args.updates,
         max_frames: args.max_frames,
         rollout_timeout_ms: args.rollout_timeout_ms,
+        require_full_batches: args.require_full_batches,
         run_dir: args.run_dir,
         fresh: args.fresh,
         bebold: args.bebold,

@@ -11,7 +11,8 @@
 //!
 //! A lost server (a failed call, or one that no longer serves this learner's version after
 //! a restart) is reconnected with backoff ([`link`]); the learner then publishes its
-//! weights again as a new version ([`versions`]).
+//! weights again under the same version, so that the run's versions, and the actors'
+//! rollouts on them, are those of a run without the fault ([`versions`]).
 //!
 //! Shaped like the actor's service: [`run`] with a shutdown token and an optional channel of
 //! [`LearnerEvent`]s. Work that needs another role's crate (the BC-only evaluation plays
@@ -70,6 +71,9 @@ pub struct ServiceConfig {
     pub max_frames: u64,
     /// How long one NextRollout waits for missing actors before taking what is there.
     pub rollout_timeout_ms: u32,
+    /// Sync mode: never train on a partial batch; after the timeout, ask again (missing
+    /// actors are restarted by a supervisor). Keeps a run with faults a function of its seed.
+    pub require_full_batches: bool,
     /// Where `metrics.jsonl` and `checkpoints/latest.safetensors` go (None: nowhere).
     pub run_dir: Option<PathBuf>,
     /// Start over even if the run dir holds a checkpoint.
@@ -288,6 +292,7 @@ pub async fn run(
             version: run.version,
             steps: config.steps_per_update as u32,
             timeout_ms: config.rollout_timeout_ms,
+            require_full: config.require_full_batches,
         };
         let mut next_rollout = |mut c: Client| async move { c.next_rollout(request).await };
         let batch = tokio::select! {
@@ -305,7 +310,7 @@ pub async fn run(
         if batch.chunks.is_empty() {
             tracing::warn!(
                 version = run.version,
-                "no rollouts arrived before the timeout; waiting again"
+                "no whole batch arrived before the timeout; waiting again"
             );
             continue;
         }

@@ -1,10 +1,14 @@
 //! The version protocol: which version this learner process serves, and publishing again
 //! when the server lost it.
 //!
-//! A resumed learner's weights, and weights published again after a lost server, go out as
-//! a new version above any the actors saw, so none waits for a version that never comes
-//! (in sync mode an actor only collects on a version newer than its last rollout's, whose
-//! chunks the restarted server, or a learner that died holding them, has lost).
+//! A resumed learner's weights, and weights published again after a lost server, go out
+//! under the version they were checkpointed with: a run with faults then numbers its
+//! versions as a calm run does (`weights_sha256` covers the version in the header), and no
+//! actor collects twice on one set of weights. Nobody waits for a version that never
+//! comes: actors resend their last rollout on every new connection and the server keeps the
+//! last batch it handed out (a learner that died holding it asks again). Only a server
+//! serving a version above the checkpoint's (a checkpoint lost with an OS crash) makes the
+//! learner go above it.
 
 use std::time::Instant;
 
@@ -18,14 +22,15 @@ use super::publish::publish;
 use super::{Events, emit};
 use crate::Learner;
 
-/// The first version of this process: above the checkpoint's and above whatever the server
-/// serves.
+/// The version this process serves: the checkpoint's (`resumed`) unless the server serves a
+/// newer one; a fresh learner's is above whatever the server serves.
 pub fn first_version(resumed: Option<u64>, stats: &StatsReply) -> u64 {
-    let after_checkpoint = resumed.map_or(0, |v| v + 1);
-    if stats.weights_served {
-        after_checkpoint.max(stats.weights_version + 1)
-    } else {
-        after_checkpoint
+    let served = stats.weights_served.then_some(stats.weights_version);
+    match (resumed, served) {
+        (Some(saved), Some(served)) if served > saved => served + 1,
+        (Some(saved), _) => saved,
+        (None, Some(served)) => served + 1,
+        (None, None) => 0,
     }
 }
 
