@@ -2,7 +2,8 @@
 //! learner (it is restarted, resumes from its checkpoint in the run dir, and the update
 //! rows continue from there) and of the buffer server (it is restarted on the same data dir
 //! and port, keeps its demos table, and the learner and actors reconnect); the run goes on
-//! and stops cleanly either way. The learner run also has an evaluator, whose test return
+//! and stops cleanly either way. (`tests/chaos.rs`: the same kills leave the weights of a
+//! run without them.) The learner run also has an evaluator, whose test return
 //! reaches the learner's `metrics.jsonl` rows.
 
 mod common;
@@ -133,9 +134,11 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_run_goes_on() {
     // between the two).
     let from = resumed["update"].as_u64().unwrap();
     assert!(from == done || from == done + 1, "{resumed} after {before}");
-    // Its weights go out again as a new version, above every version served before.
-    assert!(
-        resumed["version"].as_u64() > row(&before)["published"].as_u64(),
+    // Its weights go out again under the checkpoint's version (so the run numbers its
+    // versions as it would have without the kill): the last published one, or the next.
+    assert_eq!(
+        resumed["version"].as_u64().unwrap(),
+        row(&before)["published"].as_u64().unwrap() + (from - done),
         "{resumed} after {before}"
     );
     let next = train.until("update");
@@ -283,11 +286,12 @@ fn a_killed_buffer_server_restarts_with_its_demos_and_the_run_goes_on() {
         rows(&demos_after) > 0 && rows(&demos_after) >= rows(&demos_before) / 2,
         "{demos_after} after {demos_before}"
     );
-    // Versions go on above what the old server served; training continues, and the new
-    // server serves the learner's latest version (checked below).
+    // Versions go on from what the old server served (the learner's version is published
+    // again as it was); training continues, and the new server serves the learner's latest
+    // version (checked below).
     let served_again = served_again.unwrap();
     assert!(
-        served_again > served_before_kill,
+        served_again >= served_before_kill,
         "served {served_again} after the restart, {served_before_kill} before"
     );
     let mut last = before;

@@ -8,6 +8,7 @@
 //! (SIGINT/SIGTERM, or `--max-rollouts`/`--max-evaluations` reached).
 
 use std::io::Write;
+use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
@@ -87,6 +88,11 @@ pub struct ActorArgs {
     /// heartbeats acknowledge them, weights and control stay on gRPC. Default: all gRPC.
     #[arg(long, value_name = "NAME")]
     pub shm: Option<String>,
+    /// Rollout actors (MiniGrid, sync mode): keep the env slots' state in DIR after every
+    /// rollout and take it up on start, so a restarted actor goes on exactly where the
+    /// last one stood (`DIR/actor-state.bin`; remove it to start the slots over).
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<PathBuf>,
     /// The server's bearer token, when it has one.
     #[command(flatten)]
     pub token: crate::cmd::TokenArgs,
@@ -127,7 +133,13 @@ pub(crate) fn config(args: &ActorArgs) -> anyhow::Result<ActorConfig> {
         max: Duration::from_millis(args.max_backoff_ms.max(100)),
         ..Backoff::default()
     };
+    config.state_dir = args.state_dir.clone();
     config.role = if args.evaluator {
+        if args.state_dir.is_some() {
+            return Err(bad_input(
+                "--state-dir belongs to rollout actors: an evaluator has no state to keep",
+            ));
+        }
         let Some(levels) = &args.test_levels else {
             return Err(bad_input("--evaluator needs --test-levels A..B"));
         };

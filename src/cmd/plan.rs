@@ -6,7 +6,9 @@
 //! The container entrypoint (`deploy/entrypoint.sh`) starts every role from these lines, so
 //! a compose or Swarm service runs each key of its config as `headstart train` would. The
 //! clients' TLS flags (`--tls-ca`, ..., or their `HEADSTART_TLS_*` variables) are carried
-//! onto every client role's line.
+//! onto every client role's line. Two flags `headstart train` adds on one host are not
+//! planned: the actors' `--state-dir` (a folder of the run dir) and the learner's
+//! `--require-full-batches` (a scaled-down service must not stall the learner).
 
 use std::io::Write;
 

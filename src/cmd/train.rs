@@ -50,6 +50,17 @@ pub struct TrainArgs {
     /// --tls-cert/--tls-key and the clients' --tls-ca...).
     #[command(flatten)]
     pub tls: super::train_service::tls::ServiceTlsArgs,
+    /// Service mode: a chaos run. SIGKILL a role (an actor, the evaluator, the learner or
+    /// the buffer server), picked with the moment by a generator seeded with SEED, again
+    /// and again until the run ends; every role is restarted as after any fault (no limit
+    /// on restarts). Prints a `chaos_kill` line per kill. A sync run ends with the weights
+    /// of the same run without `--chaos` (`scripts/chaos.sh` checks it).
+    #[arg(long, value_name = "SEED")]
+    pub chaos: Option<u64>,
+    /// With --chaos: the pause before each kill is drawn uniformly from MIN..MAX
+    /// milliseconds.
+    #[arg(long, value_name = "MIN..MAX", default_value = "1000..4000")]
+    pub chaos_pause_ms: String,
     /// Service mode: the actors' uplink for episodes and rollout chunks (every role runs
     /// on this host, so shared memory by default).
     #[arg(long, value_enum, default_value = "shm")]
@@ -125,6 +136,11 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    if args.serial && args.chaos.is_some() {
+        return Err(bad_input(
+            "--chaos kills the roles of a service run: it does not go with --serial",
+        ));
+    }
     if !args.serial {
         if args.pretrain_eval_episodes.is_some() || args.test_levels.is_some() {
             return Err(bad_input(

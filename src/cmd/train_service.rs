@@ -14,10 +14,13 @@
 //! Determinism (sync mode): bit-identical weights after every update run to run, across
 //! actor splits of the same global slots, and against `--serial` with the same slots, BC
 //! pre-training and concurrent BC included (`tests/determinism.rs`, `tests/train.rs`; the
-//! README's "Determinism" section says why and what is not covered). A restarted actor, or
-//! a `NextRollout` that timed out, breaks it: the new process replays its slots from the
-//! seed, not from where it died.
+//! README's "Determinism" section says why and what is not covered), and over kills of any
+//! role: actors keep their slots' state in `actor-state/` and take it up when restarted, the
+//! learner never trains on a partial batch (`--require-full-batches`) and resumes under its
+//! checkpoint's version, and the server drops resent rollouts and episodes. `--chaos SEED`
+//! kills roles on purpose ([`chaos`]).
 
+mod chaos;
 mod children;
 pub(crate) mod plan;
 pub(crate) mod resolve;
@@ -44,11 +47,16 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         test_return: args.target_test_return,
     };
     let resolved = resolve::resolve(&args.inputs, targets)?;
+    let chaos = args
+        .chaos
+        .map(|seed| chaos::Chaos::new(seed, &args.chaos_pause_ms))
+        .transpose()?;
     let service = Service {
         listen: &args.listen,
         transport: args.transport,
         run_dir: args.run_dir.as_deref(),
         tls: &args.tls,
+        chaos,
     };
     service.run(resolved, Vec::new(), json!({}))?;
     Ok(())
@@ -80,6 +88,7 @@ pub fn collect(args: CollectArgs) -> anyhow::Result<()> {
         transport: args.transport,
         run_dir: args.run_dir.as_deref(),
         tls: &tls::ServiceTlsArgs::default(),
+        chaos: None,
     };
     let outcome = service.run(resolved, thresholds.clone(), provenance)?;
     let made: Vec<&str> = outcome
@@ -108,12 +117,14 @@ struct Service<'a> {
     transport: TransportArg,
     run_dir: Option<&'a Path>,
     tls: &'a tls::ServiceTlsArgs,
+    /// `--chaos`: kill roles on purpose.
+    chaos: Option<chaos::Chaos>,
 }
 
 impl Service<'_> {
     /// Runs `resolved` to its end and writes `curve.png` and `summary.json`.
     fn run(
-        &self,
+        self,
         resolved: resolve::Resolved,
         collect: Vec<Threshold>,
         provenance: serde_json::Value,
@@ -125,11 +136,14 @@ impl Service<'_> {
         let run_dir = resolve::run_dir(&resolved.config, self.run_dir);
         std::fs::create_dir_all(&run_dir)
             .with_context(|| format!("creating run dir {}", run_dir.display()))?;
-        // A new run starts from an empty table, not from a previous run's snapshot here.
-        let data_dir = run_dir.join("buffer-data");
-        if data_dir.exists() {
-            std::fs::remove_dir_all(&data_dir)
-                .with_context(|| format!("clearing {}", data_dir.display()))?;
+        // A new run starts from an empty table, not from a previous run's snapshot here,
+        // and its actors from their seeds, not from a previous run's slots.
+        for state in ["buffer-data", supervise::ACTOR_STATE] {
+            let dir = run_dir.join(state);
+            if dir.exists() {
+                std::fs::remove_dir_all(&dir)
+                    .with_context(|| format!("clearing {}", dir.display()))?;
+            }
         }
         let tls = self.tls.plan(&run_dir)?;
         let shm = resolve::uplink_name(self.transport, &run_dir);
@@ -150,6 +164,7 @@ impl Service<'_> {
             collect: collect.clone(),
             provenance,
             tls,
+            chaos: self.chaos,
         };
         // One thread: the children's PR_SET_PDEATHSIG follows the thread that spawned them.
         let runtime = tokio::runtime::Builder::new_current_thread()

@@ -122,6 +122,18 @@ impl Children {
         event
     }
 
+    /// The roles running now.
+    pub fn roles(&self) -> Vec<Role> {
+        self.running.keys().copied().collect()
+    }
+
+    /// SIGKILL to `role` (a chaos run); its pid, if it runs.
+    pub fn kill(&self, role: Role) -> Option<u32> {
+        let pid = self.pid(role)?;
+        self.signal(role, libc::SIGKILL);
+        Some(pid)
+    }
+
     fn signal(&self, role: Role, signal: libc::c_int) {
         if let Some(&pid) = self.running.get(&role) {
             // SAFETY: plain syscall; `pid` is our child, not yet reaped (it is in `running`).

@@ -8,6 +8,10 @@
 //! and resumes from its checkpoint in the run dir; a dead buffer server is restarted on the
 //! same data dir (it restores the demos table) and port, and the learner and the actors,
 //! which reconnect by themselves, carry on (the learner publishes its weights again).
+//! Actors keep their slots in `actor-state/actor-<i>` (`headstart actor --state-dir`), and
+//! in sync mode the learner waits for whole batches (`--require-full-batches`), so a run
+//! with faults trains on the batches of the same run without them. With `--chaos` the
+//! kills come from [`super::chaos`] and restarts are not limited.
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -19,6 +23,7 @@ use headstart_learner::service::{Collected, LearnerEvent, UpdateRow};
 use serde_json::{Value, json};
 use tokio_util::sync::CancellationToken;
 
+use super::chaos::Chaos;
 use super::children::{Children, Event, Role};
 use super::plan;
 use super::resolve::Targets;
@@ -26,8 +31,11 @@ use crate::cmd::bad_input;
 use crate::cmd::collect::Threshold;
 use crate::config::RunConfig;
 
-/// A dead actor, learner or buffer server is restarted at most this many times.
+/// A dead actor, learner or buffer server is restarted at most this many times (not
+/// limited in a chaos run).
 const MAX_RESTARTS: u32 = 5;
+/// The run dir's folder of the actors' durable slot state, one folder per actor.
+pub const ACTOR_STATE: &str = "actor-state";
 /// How long a role gets between SIGTERM and SIGKILL.
 const GRACE: Duration = Duration::from_secs(10);
 
@@ -46,6 +54,8 @@ pub struct Launch {
     pub provenance: Value,
     /// TLS flags of the buffer server and of every client role (empty: plain text).
     pub tls: super::tls::Planned,
+    /// `--chaos`: the kill schedule.
+    pub chaos: Option<Chaos>,
 }
 
 /// What the run reached.
@@ -76,12 +86,13 @@ pub fn print(value: &Value) {
     let _ = out.flush();
 }
 
-pub async fn run(launch: Launch) -> anyhow::Result<Outcome> {
+pub async fn run(mut launch: Launch) -> anyhow::Result<Outcome> {
     let shutdown = CancellationToken::new();
     tokio::spawn(crate::cmd::cancel_on_signal(shutdown.clone()));
     let mut children = Children::new(launch.exe.clone(), launch.run_dir.join("logs"))?;
     let mut outcome = Outcome::default();
-    let result = drive(&launch, &mut children, &shutdown, &mut outcome).await;
+    let mut chaos = launch.chaos.take();
+    let result = drive(&launch, &mut children, &shutdown, &mut outcome, &mut chaos).await;
     children.stop_all(GRACE).await;
     result.map(|()| outcome)
 }
@@ -207,6 +218,10 @@ fn spawn_learner(
 ) -> anyhow::Result<u32> {
     let mut args = plan::learner_args(&launch.config, grpc);
     args.extend(launch.tls.client.iter().cloned());
+    if launch.config.actors.mode == headstart_proto::SyncMode::Sync {
+        // Every actor is restarted when it dies: wait for it rather than train without it.
+        args.push("--require-full-batches".into());
+    }
     args.push("--run-dir".into());
     args.push(launch.run_dir.display().to_string());
     if fresh {
@@ -248,6 +263,7 @@ fn count_restart(
     children: &Children,
     role: Role,
     status: &std::io::Result<std::process::ExitStatus>,
+    unlimited: bool,
 ) -> anyhow::Result<()> {
     if status.as_ref().is_ok_and(|s| s.code() == Some(2)) {
         return Err(bad_input(format!(
@@ -257,7 +273,7 @@ fn count_restart(
         )));
     }
     let count = restarts.entry(role).or_default();
-    if *count >= MAX_RESTARTS {
+    if *count >= MAX_RESTARTS && !unlimited {
         anyhow::bail!(
             "{} died {MAX_RESTARTS} times; giving up; see {}",
             role.name(),
@@ -281,6 +297,15 @@ fn spawn_actor(
 ) -> anyhow::Result<()> {
     let mut args = plan::actor_args(&launch.config, grpc, index, launch.shm.as_deref());
     args.extend(launch.tls.client.iter().cloned());
+    // Procgen draws its levels inside libenv: its slots cannot be taken up again.
+    if !launch.config.env.task.starts_with("procgen:") {
+        args.push("--state-dir".into());
+        let dir = launch
+            .run_dir
+            .join(ACTOR_STATE)
+            .join(format!("actor-{index}"));
+        args.push(dir.display().to_string());
+    }
     let pid = children.spawn(Role::Actor(index), &args)?;
     print(&json!({"event": "spawned", "role": "actor", "actor_id": index, "pid": pid}));
     Ok(())
@@ -291,6 +316,7 @@ async fn drive(
     children: &mut Children,
     shutdown: &CancellationToken,
     outcome: &mut Outcome,
+    chaos: &mut Option<Chaos>,
 ) -> anyhow::Result<()> {
     outcome.reason = "signal";
     let Some(grpc) = start_server(launch, children, shutdown).await? else {
@@ -318,9 +344,33 @@ async fn drive(
     }
     let mut evaluations: Option<std::fs::File> = None;
     let mut restarts = BTreeMap::new();
+    let unlimited = chaos.is_some();
+    let mut next_kill = chaos
+        .as_mut()
+        .map(|c| tokio::time::Instant::now() + c.pause());
     loop {
+        let due = next_kill;
+        let kill_due = async move {
+            match due {
+                Some(at) => tokio::time::sleep_until(at).await,
+                None => std::future::pending().await,
+            }
+        };
         let event = tokio::select! {
             event = children.next() => event,
+            _ = kill_due => {
+                let chaos = chaos.as_mut().expect("a kill is due only in a chaos run");
+                if let Some(role) = chaos.pick(&children.roles())
+                    && let Some(pid) = children.kill(role)
+                {
+                    print(&json!({
+                        "event": "chaos_kill", "kill": chaos.kills, "role": role.name(),
+                        "pid": pid, "after_update": outcome.updates,
+                    }));
+                }
+                next_kill = Some(tokio::time::Instant::now() + chaos.pause());
+                continue;
+            }
             _ = shutdown.cancelled() => return Ok(()),
         };
         match event {
@@ -361,32 +411,48 @@ async fn drive(
                     );
                 }
             }
+            Event::Line(Role::Actor(index), line) => {
+                // A restarted actor that took its slots up from its state dir says so.
+                if let Ok(mut resumed) = serde_json::from_str::<Value>(&line)
+                    && resumed["event"] == "resumed"
+                {
+                    resumed["role"] = "actor".into();
+                    resumed["actor_id"] = index.into();
+                    print(&resumed);
+                }
+            }
             Event::Line(..) => {}
             Event::Exited(Role::Learner, status) => {
                 if status.as_ref().is_ok_and(|s| s.success()) {
                     outcome.reason = "total_frames";
                     return Ok(());
                 }
-                count_restart(&mut restarts, children, Role::Learner, &status)?;
+                count_restart(&mut restarts, children, Role::Learner, &status, unlimited)?;
                 print(&json!({"event": "restarted", "role": "learner"}));
                 let pid = spawn_learner(launch, children, &grpc, false)?;
                 print(&json!({"event": "spawned", "role": "learner", "pid": pid}));
             }
             Event::Exited(Role::Server, status) => {
-                count_restart(&mut restarts, children, Role::Server, &status)?;
+                count_restart(&mut restarts, children, Role::Server, &status, unlimited)?;
                 print(&json!({"event": "restarted", "role": "buffer-server"}));
                 // Its `spawned` line follows its `ready` line, above.
                 spawn_server(launch, children, &listen_address(&grpc)?)?;
             }
             Event::Exited(Role::Actor(index), status) => {
-                count_restart(&mut restarts, children, Role::Actor(index), &status)?;
+                count_restart(
+                    &mut restarts,
+                    children,
+                    Role::Actor(index),
+                    &status,
+                    unlimited,
+                )?;
                 print(&json!({"event": "restarted", "role": "actor", "actor_id": index}));
                 spawn_actor(launch, children, &grpc, index)?;
             }
             Event::Exited(Role::Evaluator, status) if let Some(args) = &evaluator_args => {
                 // Evaluation only reads weights and reports: a dead evaluator never stops
                 // training, and a fresh one picks up the latest version.
-                count_restart(&mut restarts, children, Role::Evaluator, &status)?;
+                count_restart(&mut restarts, children, Role::Evaluator, &status, unlimited)?;
                 print(&json!({"event": "restarted", "role": "evaluator"}));
                 let pid = children.spawn(Role::Evaluator, args)?;
                 print(&json!({"event": "spawned", "role": "evaluator", "pid": pid}));
