@@ -68,7 +68,8 @@ fn save(
 #[test]
 fn taken_up_slots_collect_what_the_actor_would_have() {
     let config = config(1);
-    let policies: Vec<Policy> = (0..6).map(|v| policy(v, 100 + v)).collect();
+    // 8 x 37 steps: past DoorKey-5x5's 250-step limit, so every slot ends an episode.
+    let policies: Vec<Policy> = (0..8).map(|v| policy(v, 100 + v)).collect();
     let (mut env, mut slots) = actor(&config);
     let calm: Vec<Collected> = policies
         .iter()

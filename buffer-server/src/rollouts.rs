@@ -12,9 +12,10 @@
 //!
 //! Sync mode, where a run must repeat over restarts of its roles: the last whole batch
 //! handed out is kept, so a learner restarted from its checkpoint that asks for the same
-//! version again gets the same chunks; a chunk sent again (an actor resends its last
-//! rollout after a reconnect or a restart) is dropped when one of the same (actor, slot,
-//! sequence, version) is queued or its version's batch was handed out already.
+//! version again, and finds no new chunks of it, gets the same chunks; a chunk sent again
+//! (an actor resends its last rollout after a reconnect or a restart) is dropped when one
+//! of the same (actor, slot, sequence, version) is queued or was handed out, or its version
+//! is older than the one handed out.
 
 use std::sync::Mutex;
 use std::time::Duration;
@@ -51,15 +52,13 @@ fn chunk_steps(chunk: &RolloutChunk) -> usize {
 impl Inner {
     /// Sync mode: `chunk` was queued already, or its version's batch went out already.
     fn is_resend(&self, chunk: &RolloutChunk) -> bool {
-        let handed = self
-            .handed
-            .as_ref()
-            .is_some_and(|(version, _)| chunk.policy_version <= *version);
-        handed
-            || self.chunks.iter().any(|queued| {
-                queued.policy_version == chunk.policy_version
-                    && order_key(queued) == order_key(chunk)
-            })
+        let same = |other: &RolloutChunk| {
+            other.policy_version == chunk.policy_version && order_key(other) == order_key(chunk)
+        };
+        let handed = self.handed.as_ref().is_some_and(|(version, batch)| {
+            chunk.policy_version < *version || batch.chunks.iter().any(same)
+        });
+        handed || self.chunks.iter().any(same)
     }
 }
 
@@ -132,12 +131,6 @@ impl RolloutQueue {
     /// Drops stale chunks; takes a batch when enough steps are there (or `force`).
     fn try_take(&self, version: u64, steps: usize, force: bool) -> Option<RolloutBatch> {
         let mut inner = self.inner.lock().expect("rollouts lock");
-        if let Some((handed, batch)) = &inner.handed
-            && *handed == version
-        {
-            // The same version asked again (a learner restarted from its checkpoint).
-            return Some(batch.clone());
-        }
         let before = inner.chunks.len();
         inner.chunks.retain(|c| !self.is_stale(c, version));
         let dropped = (before - inner.chunks.len()) as u64;
@@ -151,8 +144,17 @@ impl RolloutQueue {
             .iter()
             .map(|&i| chunk_steps(&inner.chunks[i]))
             .sum();
-        if available < steps && !force {
-            return None;
+        if available < steps {
+            if let Some((handed, batch)) = &inner.handed
+                && *handed == version
+            {
+                // The same version asked again with nothing new for it: a learner
+                // restarted from its checkpoint, which gets the batch its last life took.
+                return Some(batch.clone());
+            }
+            if !force {
+                return None;
+            }
         }
         // Freshest first (async), then the deterministic (actor, slot, sequence) order.
         candidates.sort_by_key(|&i| {

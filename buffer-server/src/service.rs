@@ -137,10 +137,16 @@ impl Shared {
             return Ok(());
         }
         let shared = Arc::clone(self);
-        let committed = tokio::task::spawn_blocking(move || shared.store.commit_through(version))
-            .await
-            .map_err(|e| Error::Internal(format!("commit task failed: {e}")))??;
-        self.record_returns(committed.returns);
+        // The returns enter the window in the same blocking task as the commit: a learner
+        // that dies mid-call drops this future, never the task, so the window cannot miss
+        // what the table took (its restart asks again, and the commit is then a no-op).
+        tokio::task::spawn_blocking(move || {
+            let committed = shared.store.commit_through(version)?;
+            shared.record_returns(committed.returns);
+            Ok::<_, Error>(())
+        })
+        .await
+        .map_err(|e| Error::Internal(format!("commit task failed: {e}")))??;
         Ok(())
     }
 
