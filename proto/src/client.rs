@@ -89,6 +89,13 @@ pub fn endpoint_uri(address: &str) -> Result<String, ClientError> {
     Ok(format!("{scheme}://{rest}"))
 }
 
+/// How long a dial may take before `connect` fails.
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
+/// How often an HTTP/2 ping goes out on a connection.
+pub const KEEP_ALIVE_INTERVAL: Duration = Duration::from_secs(10);
+/// How long a ping may go unanswered before the connection counts as dead.
+pub const KEEP_ALIVE_TIMEOUT: Duration = Duration::from_secs(20);
+
 /// Connects to `address`.
 pub async fn connect(address: &str, options: &ClientOptions) -> Result<Client, ClientError> {
     let mut uri = endpoint_uri(address)?;
@@ -100,8 +107,16 @@ pub async fn connect(address: &str, options: &ClientOptions) -> Result<Client, C
     if tls.is_some() && !tls_scheme(address) {
         uri = uri.replacen("http://", "https://", 1);
     }
-    let mut endpoint =
-        Endpoint::from_shared(uri).map_err(|_| ClientError::Address(address.to_owned()))?;
+    // HTTP/2 pings on every connection, idle or not: a link that dies silently (a cut
+    // network, a peer that moved address) fails the connection within
+    // KEEP_ALIVE_INTERVAL + KEEP_ALIVE_TIMEOUT, so the caller's reconnect starts then,
+    // not when TCP gives up after minutes. A bounded connect does the same for a dial.
+    let mut endpoint = Endpoint::from_shared(uri)
+        .map_err(|_| ClientError::Address(address.to_owned()))?
+        .connect_timeout(CONNECT_TIMEOUT)
+        .http2_keep_alive_interval(KEEP_ALIVE_INTERVAL)
+        .keep_alive_timeout(KEEP_ALIVE_TIMEOUT)
+        .keep_alive_while_idle(true);
     if let Some(tls) = &tls {
         endpoint = endpoint
             .tls_config(tls.config())
