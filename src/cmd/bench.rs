@@ -10,7 +10,8 @@ pub enum BenchCommand {
     Transport(bench_transport::TransportBenchArgs),
     /// PPO update, BC step and IMPALA forward/backward timings of the learner (candle, CPU).
     Learner(super::bench_learner::LearnerBenchArgs),
-    /// Buffer server: demos-table ranking + BC sampling, and episode ingest over gRPC / shm.
+    /// Buffer server: demos-table ranking + BC sampling, episode ingest over gRPC / shm, a
+    /// soak of actors + demo submitters + learner on a server process, weights broadcast.
     Buffer(super::bench_buffer::BufferBenchArgs),
     /// End-to-end `headstart train` frames/s (default job; PPO-only MN12S10 with 1, 2, 4
     /// actors) side by side with the paper's loop in PyTorch (benches/train_torch.py).

@@ -8,6 +8,9 @@
 //!   `--episodes-per-call` episodes over gRPC (SubmitEpisodes) or shm (BulkMessage), and
 //!   the clock stops when the server has applied them all (fsynced to its log).
 //!
+//! - `soak` and `broadcast`: load on a real `headstart buffer-server` process
+//!   ([`super::bench_soak`]).
+//!
 //! Episodes come from a demo dataset (`demos generate ...`), cycled as needed.
 
 use std::path::PathBuf;
@@ -18,10 +21,11 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 use headstart_buffer_server::config::{DemosConfig, ServerConfig};
+use headstart_buffer_server::demos::dataset::{demo_message, episode_header};
 use headstart_buffer_server::demos::{DemoTable, Origin};
 use headstart_buffer_server::server::{self, ServerOptions};
 use headstart_proto::dataset::DatasetReader;
-use headstart_proto::v1::{BulkMessage, Episode, EpisodeBatch, ObsDtype, ObsSpec, bulk_message};
+use headstart_proto::v1::{BulkMessage, Episode, EpisodeBatch, EpisodeSource, bulk_message};
 use headstart_transport::{Address, AnyPublisher, Publisher};
 use prost::Message;
 use serde_json::json;
@@ -33,6 +37,10 @@ use super::{bad_input, progress};
 pub enum Phase {
     Ranking,
     Ingest,
+    /// Actors, demo submitters and a learner against a buffer-server process for a while.
+    Soak,
+    /// One weights version to N WatchWeights subscribers, version after version.
+    Broadcast,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -46,9 +54,9 @@ pub struct BufferBenchArgs {
     /// What to measure.
     #[arg(long, value_enum, default_value_t = Phase::Ranking)]
     pub phase: Phase,
-    /// Demo dataset the episodes come from.
+    /// Demo dataset the episodes come from (every phase but broadcast).
     #[arg(long)]
-    pub episodes: PathBuf,
+    pub episodes: Option<PathBuf>,
     /// Demos table capacity in rows.
     #[arg(long, default_value_t = 10_000)]
     pub capacity: usize,
@@ -65,7 +73,7 @@ pub struct BufferBenchArgs {
     /// Ingest: transport.
     #[arg(long, value_enum, default_value_t = Via::Grpc)]
     pub via: Via,
-    /// Ingest: concurrent clients.
+    /// Ingest: concurrent clients; soak: simulated actors; broadcast: subscribers.
     #[arg(long, default_value_t = 64)]
     pub actors: usize,
     /// Ingest: calls per client.
@@ -74,27 +82,19 @@ pub struct BufferBenchArgs {
     /// Ingest: episodes per call.
     #[arg(long, default_value_t = 4)]
     pub episodes_per_call: usize,
+    #[command(flatten)]
+    pub soak: super::bench_soak::SoakArgs,
 }
 
+/// The dataset's episodes as SubmitDemos sends them (level generator, action order and
+/// source from the file's metadata, so the server can replay them).
 fn load(path: &PathBuf) -> anyhow::Result<Vec<Episode>> {
     let mut reader = DatasetReader::open(path).map_err(|e| bad_input(e.to_string()))?;
-    let meta = reader.metadata().clone();
-    let spec = ObsSpec {
-        shape: meta.obs_shape.iter().map(|&d| d as u32).collect(),
-        dtype: ObsDtype::U8 as i32,
-    };
+    let header = episode_header(reader.metadata());
     let mut episodes = Vec::new();
     for episode in reader.episodes() {
         let episode = episode.map_err(|e| bad_input(e.to_string()))?;
-        episodes.push(Episode {
-            env_id: meta.env_id.clone(),
-            level_seed: episode.level_seed,
-            obs_spec: Some(spec.clone()),
-            observations: episode.obs.into(),
-            actions: episode.actions.into(),
-            rewards: episode.rewards,
-            ..Episode::default()
-        });
+        episodes.push(demo_message(&header, episode));
     }
     if episodes.is_empty() {
         return Err(bad_input(format!("{}: no episodes", path.display())));
@@ -103,14 +103,35 @@ fn load(path: &PathBuf) -> anyhow::Result<Vec<Episode>> {
 }
 
 pub fn bench(args: BufferBenchArgs) -> anyhow::Result<()> {
-    let episodes = load(&args.episodes)?;
+    if args.phase == Phase::Broadcast {
+        return super::bench_soak::broadcast(&args);
+    }
+    let Some(path) = &args.episodes else {
+        return Err(bad_input(
+            "--episodes FILE is needed by every phase but broadcast",
+        ));
+    };
+    let episodes = load(path)?;
     match args.phase {
         Phase::Ranking => ranking(&args, &episodes),
         Phase::Ingest => tokio::runtime::Runtime::new()?.block_on(ingest(&args, episodes)),
+        Phase::Soak => {
+            // The actors' finished episodes are online ones; the same file is the demos.
+            let online = episodes
+                .iter()
+                .map(|e| Episode {
+                    source: EpisodeSource::Online as i32,
+                    ..e.clone()
+                })
+                .collect();
+            super::bench_soak::soak(&args, online, episodes)
+        }
+        Phase::Broadcast => unreachable!("handled above"),
     }
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
+/// The `q` quantile of sorted samples (nearest rank).
+pub(super) fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
@@ -218,6 +239,7 @@ async fn ingest(args: &BufferBenchArgs, episodes: Vec<Episode>) -> anyhow::Resul
             }
         });
     }
+    let cpu_before = super::bench_soak::cpu_seconds(std::process::id());
     let start = Instant::now();
     let mut tasks = tokio::task::JoinSet::new();
     let mut wire_bytes = 0u64;
@@ -249,6 +271,10 @@ async fn ingest(args: &BufferBenchArgs, episodes: Vec<Episode>) -> anyhow::Resul
         tokio::time::sleep(Duration::from_millis(1)).await;
     }
     let elapsed = start.elapsed().as_secs_f64();
+    // Clients and server share this process: its CPU time bounds the server's from above.
+    let cpu_s = super::bench_soak::cpu_seconds(std::process::id())
+        .zip(cpu_before)
+        .map(|(after, before)| after - before);
     shutdown.cancel();
     serving.await??;
     let _ = std::fs::remove_dir_all(&dir);
@@ -266,6 +292,9 @@ async fn ingest(args: &BufferBenchArgs, episodes: Vec<Episode>) -> anyhow::Resul
             "obs_mb_per_s": obs_bytes as f64 / elapsed / 1e6,
             "wire_mb_per_s": wire_bytes as f64 / elapsed / 1e6,
             "fsync_per_call": true,
+            "process_cpu_s": cpu_s,
+            "steps_per_process_cpu_s": cpu_s.map(|s| (obs_bytes / 147) as f64 / s),
+            "episodes_per_process_cpu_s": cpu_s.map(|s| total_episodes as f64 / s),
         })
     );
     Ok(())

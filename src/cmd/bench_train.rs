@@ -15,6 +15,7 @@
 
 mod runs;
 mod stats;
+pub(crate) use stats::load_average;
 
 use std::path::{Path, PathBuf};
 
@@ -24,7 +25,7 @@ use serde_json::{Value, json};
 
 use super::{bad_input, progress};
 use runs::{finish_pair, run_ours, run_torch};
-use stats::{load_average, summarize};
+use stats::summarize;
 
 /// The PPO-only MN12S10 config (the paper's 1-env config; the bench overrides the actors).
 const PPO_MN12S10: &str = include_str!("../../configs/ppo-mn12s10.toml");

@@ -10,6 +10,7 @@ pub mod actor;
 pub mod bench;
 pub mod bench_buffer;
 pub mod bench_learner;
+pub mod bench_soak;
 pub mod bench_train;
 pub mod bench_transport;
 pub mod buffer_server;

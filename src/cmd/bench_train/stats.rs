@@ -115,7 +115,7 @@ pub(super) fn merge(into: &mut Value, from: Value) {
 }
 
 /// The 1, 5 and 15 minute load averages (Linux), to print next to the numbers.
-pub(super) fn load_average() -> Value {
+pub(crate) fn load_average() -> Value {
     std::fs::read_to_string("/proc/loadavg")
         .ok()
         .map(|text| {
