@@ -4,6 +4,8 @@
 //! acked online episode counted by the server, each acked demo inserted, each acked rollout
 //! chunk taken, queued or dropped) and print the report's fields; `--phase broadcast` must
 //! bring every version to every subscriber. Nothing here asserts a rate or a latency.
+//! Cost in the test command: ~35 s for the soak (30 s of load, a 40-episode dataset made
+//! first, the server's start and stop), a few seconds for the rest.
 
 mod common;
 
