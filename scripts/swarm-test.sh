@@ -159,12 +159,14 @@ wait_for 30 "actor ids are their task slots 1 2 3" ids_are "1 2 3 "
 # the service's address to the healthy task.
 wait_for 60 "buffer server reachable from the learner's task (buffer-server:50051)" status_json
 # TLS only: a plain-text client (no CA, a grpc:// address) is refused on its first call,
-# with an error about that address (not a usage error of the command line).
+# with a transport error (the TLS server drops the plain HTTP/2 connection), not a usage
+# error of the command line.
 if plain=$(docker exec "$(one learner)" env -u HEADSTART_TLS_CA headstart status \
     --server grpc://tasks.buffer-server:50051 --json 2>&1); then
     fail "the buffer server answered a plain-text client: $plain"
 fi
-grep -q "tasks.buffer-server" <<<"$plain" || fail "plain-text client: unexpected error: $plain"
+grep -Eq "transport error|broken pipe|connection (error|reset|refused)" <<<"$plain" \
+    || fail "plain-text client: not a transport error: $plain"
 step "ok: TLS on every link (a plain-text client is refused)"
 step "submit data/O1Dlhb_bot.safetensors"
 docker exec "$(one buffer-server)" headstart demos submit /work/data/O1Dlhb_bot.safetensors >/dev/null \

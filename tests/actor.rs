@@ -81,6 +81,10 @@ fn two_actors_feed_sync_batches_survive_a_kill_and_rejoin() {
     // A restarted actor 1 joins at the newest version with a fresh sequence.
     let mut a1 = actor(&grpc, 1, &[]);
     assert_eq!(a1.event("weights")["version"], 2);
+    // Asked for v2 again before anything new of v2 is queued, the server would hand the v2
+    // batch it handed last (what a learner restarted from its checkpoint needs), so wait
+    // for the server's acknowledgement of actor 1's v2 rollout first.
+    assert_eq!(a1.event("rollout")["policy_version"], 2);
     let batch = learner.next_rollout(2, per_actor);
     assert_eq!(layout(&batch), vec![(1, vec![2, 3], s, 2, 0)]);
     learner.publish(3);

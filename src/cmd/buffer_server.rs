@@ -71,8 +71,27 @@ pub fn run(args: BufferServerArgs) -> anyhow::Result<()> {
         return Err(bad_input(format!("--shm {name:?}: expected a plain name")));
     }
     let tls = args.tls.resolve()?;
+    fix_mmap_threshold();
     let runtime = tokio::runtime::Runtime::new().context("starting the tokio runtime")?;
     runtime.block_on(serve(args, config, listen, tls))
+}
+
+/// Buffers above this size get their own mapping, returned to the system when freed.
+const MMAP_THRESHOLD_BYTES: i32 = 128 * 1024;
+
+/// glibc raises its mmap threshold after the first large free (up to 32 MiB), so later
+/// multi-MB buffers (each snapshot's, large calls') come from heap arenas it does not give
+/// back, and a long-running server's RSS climbs one step per snapshot (docs/BENCHMARKS.md,
+/// "Load and soak"). A fixed threshold keeps them in mappings that are unmapped when freed.
+/// A `MALLOC_MMAP_THRESHOLD_` in the environment (glibc's own tunable) wins.
+fn fix_mmap_threshold() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    if std::env::var_os("MALLOC_MMAP_THRESHOLD_").is_none() {
+        // SAFETY: mallopt only changes an allocator parameter (it takes the arenas' locks).
+        unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES);
+        }
+    }
 }
 
 async fn serve(

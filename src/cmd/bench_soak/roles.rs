@@ -332,6 +332,8 @@ pub async fn learner(ctx: Arc<Ctx>, mut client: Client) -> anyhow::Result<()> {
             version,
             steps: u32::try_from(ctx.learner_steps).context("--learner-steps")?,
             timeout_ms: 1000,
+            // Async: a timeout hands over whatever arrived, as a real async learner takes it.
+            require_full: false,
         };
         let t = Instant::now();
         let batch = match client.next_rollout(request).await {

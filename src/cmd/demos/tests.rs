@@ -7,7 +7,7 @@ use headstart_proto::dataset::{
     DatasetMetadata, DatasetReader, DatasetSource, DatasetWriter, EpisodeRef,
 };
 
-use super::export::ExportArgs;
+use super::export::{ExportArgs, ExportFormat};
 use super::generate::{GenerateArgs, PolicyKind};
 use super::import::ImportArgs;
 use super::stats::StatsArgs;
@@ -104,6 +104,7 @@ fn demos_generate_verify_stats_export() {
     let npy = temp_dir().join("generated.npy");
     run(DemosCommand::Export(ExportArgs {
         file: out.clone(),
+        format: ExportFormat::Npy,
         out: npy.clone(),
     }))
     .unwrap();
