@@ -35,8 +35,9 @@ import tempfile
 
 # Paths that exist only once something ran: run folders, the paper's converted datasets
 # (not bundled), build output and the Python virtual environments made by scripts/setup.sh.
-# `deploy/.env` is the optional file of docker compose variables a user writes.
-GENERATED_PREFIXES = ("runs/", "data/paper/", "target/", ".venv", "deploy/.env")
+# `deploy/.env` is the optional file of docker compose variables a user writes, `deploy/tls`
+# the Swarm stack's certificates a user makes with `headstart certs`.
+GENERATED_PREFIXES = ("runs/", "data/paper/", "target/", ".venv", "deploy/.env", "deploy/tls")
 
 # Files never scanned: bundled data and generated lock files.
 SKIP_PREFIXES = ("data/",)
