@@ -163,7 +163,7 @@ pub fn load(
             path.display()
         ))
     };
-    let (header, episodes, chunk) = split(&bytes).map_err(bad)?;
+    let [header, episodes, chunk] = split(&bytes).map_err(bad)?;
     let header: Header = serde_json::from_slice(header).map_err(|e| bad(format!("header: {e}")))?;
     let mine = owner(config, slots);
     if header.owner != mine {
@@ -213,7 +213,7 @@ pub fn load(
 }
 
 /// The three sections of a state file whose magic and checksum hold.
-fn split(bytes: &[u8]) -> Result<(&[u8], &[u8], &[u8]), String> {
+fn split(bytes: &[u8]) -> Result<[&[u8]; 3], String> {
     let body_len = bytes
         .len()
         .checked_sub(4)
@@ -246,5 +246,5 @@ fn split(bytes: &[u8]) -> Result<(&[u8], &[u8], &[u8]), String> {
     if !rest.is_empty() {
         return Err(format!("{} bytes after the last section", rest.len()));
     }
-    Ok((sections[0], sections[1], sections[2]))
+    Ok(sections)
 }
