@@ -172,10 +172,21 @@ pub fn soak(
         ));
     }
     let weights = weights_maker(soak.arch)?;
+    run_and_print(args, async |target: &Target| {
+        run_soak(args, target, online, demos, weights).await
+    })
+}
+
+/// Starts (or reaches) the server `args` names, runs `bench` against it on a fresh
+/// runtime, stops the server, and prints the report with the load average before and after.
+fn run_and_print(
+    args: &BufferBenchArgs,
+    bench: impl AsyncFnOnce(&Target) -> anyhow::Result<Value>,
+) -> anyhow::Result<()> {
     let load_before = load_average();
     let mut target = target(args)?;
     let runtime = tokio::runtime::Runtime::new()?;
-    let report = runtime.block_on(run_soak(args, &target, online, demos, weights));
+    let report = runtime.block_on(bench(&target));
     drop(runtime);
     target.stop()?;
     let mut report = report?;
@@ -425,15 +436,7 @@ pub fn broadcast(args: &BufferBenchArgs) -> anyhow::Result<()> {
         return Err(bad_input("--actors and --versions must be at least 1"));
     }
     let weights = weights_maker(args.soak.arch)?;
-    let load_before = load_average();
-    let mut target = target(args)?;
-    let runtime = tokio::runtime::Runtime::new()?;
-    let report = runtime.block_on(broadcast::run(args, &target, weights));
-    drop(runtime);
-    target.stop()?;
-    let mut report = report?;
-    report["load_average_before"] = load_before;
-    report["load_average_after"] = load_average();
-    println!("{report}");
-    Ok(())
+    run_and_print(args, async |target: &Target| {
+        broadcast::run(args, target, weights).await
+    })
 }
