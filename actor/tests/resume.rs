@@ -3,44 +3,20 @@
 //! (episodes that span the restart included); a file of another actor, or a damaged one, is
 //! refused naming it.
 
-use candle_core::Device;
+mod common;
+
+use common::{actor, policy};
 use headstart_actor::resume;
-use headstart_actor::{
-    ActorConfig, Collected, Policy, Slots, build_env, collect_rollout, slot_rng,
-};
+use headstart_actor::{ActorConfig, Collected, Policy, Slots, collect_rollout};
 use headstart_envs::VecEnv;
 use headstart_envs::minigrid::SeedRange;
-use headstart_policy::{ModelSpec, Params, encode_weights};
 use headstart_proto::v1::EpisodeBatch;
-use rand::SeedableRng;
-use rand_pcg::Pcg64;
-
-fn policy(version: u64, init_seed: u64) -> Policy {
-    let spec = ModelSpec::minigrid();
-    let params = Params::init(&spec, &mut Pcg64::seed_from_u64(init_seed), &Device::Cpu).unwrap();
-    let bytes = encode_weights(&spec, version, &params.tensor_map()).unwrap();
-    Policy::from_safetensors(version, &bytes).unwrap()
-}
 
 fn config(actor_id: u32) -> ActorConfig {
     // DoorKey: episodes of a random policy run long, so most span rollouts.
     let mut config = ActorConfig::rollout("grpc://127.0.0.1:1", "DoorKey-5x5", 3, actor_id, 5);
     config.train_levels = SeedRange::new(0, 20).unwrap();
     config
-}
-
-fn actor(config: &ActorConfig) -> (Box<dyn VecEnv + Send>, Slots) {
-    let (mut env, info) = build_env(config).unwrap();
-    env.reset().unwrap();
-    let seed = config.seed;
-    let slots = Slots::new(
-        info,
-        config.actor_id,
-        config.first_slot().unwrap(),
-        config.num_envs,
-        |slot| slot_rng(seed, slot),
-    );
-    (env, slots)
 }
 
 fn save(

@@ -2,12 +2,14 @@
 //! shapes, values against the critic, episodes against the env's records, determinism, and
 //! independence from how the env slots are split across actors.
 
+mod common;
+
 use candle_core::Device;
+use common::{actor, policy};
 use headstart_actor::{
-    ActionChoice, ActorConfig, Collected, Evaluation, Policy, Role, Slots, build_env,
-    build_level_env, collect_rollout, evaluate_levels, slot_rng, spread_levels,
+    ActionChoice, ActorConfig, Collected, Evaluation, Policy, Role, build_level_env,
+    collect_rollout, evaluate_levels, spread_levels,
 };
-use headstart_envs::VecEnv;
 use headstart_envs::minigrid::SeedRange;
 use headstart_policy::{ModelSpec, Params, encode_weights};
 use prost::Message;
@@ -16,33 +18,11 @@ use rand_pcg::Pcg64;
 
 const TASK: &str = "MiniGrid-Empty-5x5-v0";
 
-fn policy(version: u64, init_seed: u64) -> Policy {
-    let spec = ModelSpec::minigrid();
-    let params = Params::init(&spec, &mut Pcg64::seed_from_u64(init_seed), &Device::Cpu).unwrap();
-    let bytes = encode_weights(&spec, version, &params.tensor_map()).unwrap();
-    Policy::from_safetensors(version, &bytes).unwrap()
-}
-
 fn config(num_envs: usize, first_slot: u32, seed: u64) -> ActorConfig {
     let mut config = ActorConfig::rollout("grpc://127.0.0.1:1", TASK, num_envs, 0, seed);
     config.first_slot = Some(first_slot);
     config.train_levels = SeedRange::new(0, 50).unwrap();
     config
-}
-
-/// A reset env and its slots, as `run` builds them.
-fn actor(config: &ActorConfig) -> (Box<dyn VecEnv + Send>, Slots) {
-    let (mut env, info) = build_env(config).unwrap();
-    env.reset().unwrap();
-    let seed = config.seed;
-    let slots = Slots::new(
-        info,
-        config.actor_id,
-        config.first_slot().unwrap(),
-        config.num_envs,
-        |slot| slot_rng(seed, slot),
-    );
-    (env, slots)
 }
 
 fn rollouts(config: &ActorConfig, policy: &Policy, steps: &[usize]) -> Vec<Collected> {
