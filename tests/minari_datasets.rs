@@ -23,6 +23,22 @@ fn headstart(root: &Path, args: &[&str]) -> Output {
         .unwrap()
 }
 
+/// `headstart demos export FILE --format minari --out OUT`, datasets under `root`.
+fn export_minari(root: &Path, file: &Path, out: &Path) -> Output {
+    headstart(
+        root,
+        &[
+            "demos",
+            "export",
+            file.to_str().unwrap(),
+            "--format",
+            "minari",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    )
+}
+
 /// The one JSON line a successful command prints.
 fn json_of(output: &Output) -> Value {
     assert!(
@@ -165,18 +181,7 @@ fn datasets_minari_exports_load_in_minari() {
     let root = dir.join("minari");
     let bot = common::workspace().join("data/O1Dlhb_bot.safetensors");
     let out = root.join("headstart/O1Dlhb-bot-v0");
-    let exported = json_of(&headstart(
-        &root,
-        &[
-            "demos",
-            "export",
-            bot.to_str().unwrap(),
-            "--format",
-            "minari",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    ));
+    let exported = json_of(&export_minari(&root, &bot, &out));
     assert_eq!(exported["dataset_id"], "headstart/O1Dlhb-bot-v0");
     assert_eq!(exported["episodes"], 64, "{exported}");
     let loaded = peer(
@@ -213,16 +218,7 @@ fn datasets_minari_exports_load_in_minari() {
     ));
     let out = root.join("headstart/DoorKey-random-v0");
     let out_str = out.to_str().unwrap();
-    let export = [
-        "demos",
-        "export",
-        random.to_str().unwrap(),
-        "--format",
-        "minari",
-        "--out",
-        out_str,
-    ];
-    json_of(&headstart(&root, &export));
+    json_of(&export_minari(&root, &random, &out));
     let loaded = peer(
         "check-export",
         &root,
@@ -244,7 +240,7 @@ fn datasets_minari_exports_load_in_minari() {
     assert_replays(&root, &back, &[7, 8, 9]);
 
     // An existing dataset is not overwritten.
-    let again = headstart(&root, &export);
+    let again = export_minari(&root, &random, &out);
     assert_eq!(again.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&again.stderr).contains("already exists"));
 }
@@ -396,18 +392,7 @@ fn datasets_minari_export_refuses_levels_minigrid_cannot_rebuild() {
         ],
     ));
     let out = root.join("headstart/empty-v0");
-    let output = headstart(
-        &root,
-        &[
-            "demos",
-            "export",
-            file.to_str().unwrap(),
-            "--format",
-            "minari",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let output = export_minari(&root, &file, &out);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{stderr}");
     assert!(
@@ -418,18 +403,7 @@ fn datasets_minari_export_refuses_levels_minigrid_cannot_rebuild() {
     // A directory that is not <root>/<namespace>/<name>-v<N>.
     let bot = common::workspace().join("data/O1Dlhb_bot.safetensors");
     let flat = dir.join("flat");
-    let output = headstart(
-        &root,
-        &[
-            "demos",
-            "export",
-            bot.to_str().unwrap(),
-            "--format",
-            "minari",
-            "--out",
-            flat.to_str().unwrap(),
-        ],
-    );
+    let output = export_minari(&root, &bot, &flat);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("<namespace>/<name>-v<N>"), "{stderr}");
