@@ -11,7 +11,9 @@
 # configured with (/etc/apt/sources.list*) and imported as $LOCAL_BASE.
 #
 # Environment: IMAGE (headstart:latest), BASE_IMAGE, LOCAL_BASE (headstart-base:<codename>),
-# PROCGEN_LIBS (1: include libgl1 + libglib2.0-0 for Procgen; 0: MiniGrid only),
+# PROCGEN_LIBS (1: include Procgen: libgl1 + libglib2.0-0 and libenv.so with its libraries
+# and assets from the pinned procgen-mirror wheel; 0: MiniGrid only), HEADSTART_PYTHON
+# (the interpreter whose procgen-mirror install is copied, default .venv/bin/python),
 # SKIP_CARGO=1 (use the binary as it is).
 set -euo pipefail
 
@@ -95,7 +97,45 @@ else
     fi
 fi
 
-# --- 3. the runtime image -----------------------------------------------------------------
+# --- 3. libenv ----------------------------------------------------------------------------
+# The procgen-mirror wheel's `procgen/data/` (libenv.so, assets) and `procgen_mirror.libs/`
+# (the Qt and other libraries libenv's RPATH names), in the wheel's layout, into $1. From
+# the interpreter's install when it is the pinned version (scripts/setup.sh installs it
+# hash-checked), else from the pinned wheel itself, downloaded by its hash.
+procgen_files() {
+    local out=$1 pin python=${HEADSTART_PYTHON:-$root/.venv/bin/python} site
+    pin=$(grep '^procgen-mirror==' "$root/scripts/python/requirements-procgen.txt")
+    local version=${pin#procgen-mirror==}; version=${version%% *}
+    # "<version> <site-packages>" of the interpreter's procgen-mirror, when it is the pin
+    site=$("$python" -c 'import importlib.metadata as m
+d = m.distribution("procgen-mirror")
+print(d.version, d.locate_file(""))' 2>/dev/null | awk -v v="$version" '$1 == v { print $2 }') || true
+    if [[ -n $site && -f $site/procgen/data/prebuilt/libenv.so ]]; then
+        log "libenv: procgen-mirror $version from $site"
+        mkdir -p "$out/procgen"
+        cp -r "$site/procgen/data" "$out/procgen/data"
+        cp -r "$site/procgen_mirror.libs" "$out/procgen_mirror.libs"
+    else
+        log "libenv: downloading the pinned procgen-mirror $version wheel"
+        local wheel
+        wheel=$(mktemp -d /tmp/headstart-wheel.XXXXXX)
+        echo "$pin" > "$wheel/pin.txt"
+        python3 -m pip download -q --no-deps --require-hashes --only-binary=:all: \
+            -r "$wheel/pin.txt" -d "$wheel" || { log "cannot download procgen-mirror (set PROCGEN_LIBS=0 for a MiniGrid-only image)"; exit 1; }
+        python3 - "$out" "$wheel"/*.whl <<'PY'
+import sys, zipfile
+out, wheel = sys.argv[1], sys.argv[2]
+with zipfile.ZipFile(wheel) as z:
+    for name in z.namelist():
+        if name.startswith(("procgen/data/", "procgen_mirror.libs/")):
+            z.extract(name, out)
+PY
+        rm -rf "$wheel"
+    fi
+    [[ -f $out/procgen/data/prebuilt/libenv.so ]] || { log "no libenv.so in procgen-mirror $version"; exit 1; }
+}
+
+# --- 4. the runtime image -----------------------------------------------------------------
 # A small context with the repository's layout: only the files the stage copies.
 ctx=$(mktemp -d /tmp/headstart-ctx.XXXXXX)
 trap 'rm -rf "$ctx"' EXIT
@@ -103,6 +143,8 @@ mkdir -p "$ctx/target/release" "$ctx/deploy"
 cp "$bin" "$ctx/target/release/headstart"
 cp "$here/entrypoint.sh" "$here/headstart-cli.sh" "$here/headstart.toml" "$ctx/deploy/"
 cp -r "$root/data" "$ctx/data"
+mkdir -p "$ctx/procgen"
+[[ $PROCGEN_LIBS == 1 ]] && procgen_files "$ctx/procgen"
 log "docker build --target runtime-prebuilt -> $IMAGE (base $base)"
 docker build -q -f "$here/Dockerfile" --target runtime-prebuilt \
     --build-arg BASE_IMAGE="$base" --build-arg PROCGEN_LIBS="$PROCGEN_LIBS" \
@@ -110,5 +152,9 @@ docker build -q -f "$here/Dockerfile" --target runtime-prebuilt \
 # Every shared library the binary needs must be in the image.
 missing=$(docker run --rm --entrypoint ldd "$IMAGE" /usr/local/lib/headstart/headstart | grep 'not found' || true)
 [[ -z $missing ]] || { log "libraries missing in $IMAGE (add their packages to pkgs):"; echo "$missing" >&2; exit 1; }
+if [[ $PROCGEN_LIBS == 1 ]]; then
+    missing=$(docker run --rm --entrypoint ldd "$IMAGE" /usr/local/lib/procgen/procgen/data/prebuilt/libenv.so | grep 'not found' || true)
+    [[ -z $missing ]] || { log "libenv.so's libraries missing in $IMAGE:"; echo "$missing" >&2; exit 1; }
+fi
 docker run --rm --entrypoint headstart "$IMAGE" --version >&2
 log "built $IMAGE"

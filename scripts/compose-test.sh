@@ -8,6 +8,12 @@
 #   scripts/compose-test.sh            # exit 0: every check passed; 1: one failed
 #   HEADSTART_BIN=target/debug/headstart scripts/compose-test.sh   # image from that binary
 #   TRANSPORT=shm scripts/compose-test.sh                          # with docker-compose.shm.yml
+#   TASK=procgen scripts/compose-test.sh                           # Procgen Ninja actors
+#
+# TASK=procgen runs configs/ppo-ninja.toml (PPO, the IMPALA network) instead of the MiniGrid
+# service config: the actors step libenv.so inside their containers (the image carries it,
+# deploy/build-images.sh), and the learner trains on their rollouts; the demo submission
+# (MiniGrid data) is left out, the rest is the same.
 #
 # With shm it also checks that the actors send over the server's shared-memory uplink (the
 # server's uplink ledger counts all 3 actors); with grpc, that nothing came over shm.
@@ -19,6 +25,8 @@ set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 deploy=$root/deploy
 TRANSPORT=${TRANSPORT:-grpc}
+TASK=${TASK:-minigrid}
+[[ $TASK == minigrid || $TASK == procgen ]] || { echo "TASK must be minigrid or procgen, not '$TASK'" >&2; exit 2; }
 TEST_LIMIT_S=${TEST_LIMIT_S:-420}
 export COMPOSE_PROJECT_NAME=${COMPOSE_PROJECT_NAME:-hstest$$}
 # The service's settings for this test: 3 actors of 1 env, 128 steps each per update, and a
@@ -28,6 +36,10 @@ export HEADSTART_ACTORS=3 HEADSTART_ENVS=1 HEADSTART_STEPS_PER_UPDATE=384 \
     HEADSTART_ROLLOUT_TIMEOUT_MS=5000 HEADSTART_BC_BATCHES=1 \
     HEADSTART_OVERRIDES="demos.capacity=500" \
     HEADSTART_GRPC_PUBLISH=127.0.0.1: HEADSTART_METRICS_PUBLISH=127.0.0.1:
+# Procgen: 96 frames per update (32 per actor), so that the IMPALA network's updates on
+# the CPU (3 epochs x 8 minibatches) take seconds, not minutes.
+[[ $TASK == procgen ]] && export HEADSTART_CONFIG_FILE=../configs/ppo-ninja.toml \
+    HEADSTART_STEPS_PER_UPDATE=96 HEADSTART_OVERRIDES=
 export COMPOSE_FILE=docker-compose.yml
 [[ $TRANSPORT == shm ]] && COMPOSE_FILE=docker-compose.yml:docker-compose.shm.yml
 
@@ -83,7 +95,7 @@ actor_ids() {
 }
 
 # --- up -----------------------------------------------------------------------------------
-step "up --scale actor=3 (transport $TRANSPORT)"
+step "up --scale actor=3 (task $TASK, transport $TRANSPORT)"
 compose up -d --scale actor=3 >/dev/null 2>&1 || fail "compose up"
 wait_for 60 "buffer-server healthy (gRPC probe)" healthy
 ids=$(actor_ids)
@@ -100,13 +112,15 @@ if [[ $TRANSPORT == shm ]]; then
         || fail "actor and buffer server do not share /dev/shm and /tmp/iceoryx2"
     step "ok: shm endpoint up; actor shares /dev/shm ($(docker exec "$b" ls /dev/shm | wc -l) entries) and /tmp/iceoryx2"
 fi
-step "submit data/O1Dlhb_bot.safetensors"
-compose exec -T buffer-server headstart demos submit /work/data/O1Dlhb_bot.safetensors >/dev/null \
-    || fail "demos submit"
-submitted=$(demo_stats) || fail "demos stats after the submit"
-rows=${submitted##*rows=}
-((rows > 0 && rows <= 500)) || fail "demos.capacity = 500 not honoured by the buffer server: $submitted"
-step "ok: the table holds $submitted (demos.capacity = 500 from the run config)"
+if [[ $TASK == minigrid ]]; then
+    step "submit data/O1Dlhb_bot.safetensors"
+    compose exec -T buffer-server headstart demos submit /work/data/O1Dlhb_bot.safetensors >/dev/null \
+        || fail "demos submit"
+    submitted=$(demo_stats) || fail "demos stats after the submit"
+    rows=${submitted##*rows=}
+    ((rows > 0 && rows <= 500)) || fail "demos.capacity = 500 not honoured by the buffer server: $submitted"
+    step "ok: the table holds $submitted (demos.capacity = 500 from the run config)"
+fi
 wait_for 240 "frames advance (first PPO update)" frames_above 0
 f0=$(frames)
 wait_for 120 "frames advance again (> $f0)" frames_above "$f0"

@@ -23,6 +23,9 @@ if docker info >/dev/null 2>&1; then
     TRANSPORT=$transport HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" \
       scripts/compose-test.sh
   done
+  # Procgen Ninja actors in containers (libenv.so from the image), the IMPALA learner.
+  TASK=procgen HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" \
+    scripts/compose-test.sh
   # The Swarm stack (docker-compose.yml + docker-stack.yml) on a one-node swarm: scaled to
   # 3 then 6 actors, an actor task killed, the buffer-server service restarted. Measured on
   # the 2-core machine: swarm part 47-49 s, whole script 60-65 s with the image cached (its own

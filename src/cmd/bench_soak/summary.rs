@@ -19,9 +19,12 @@ pub fn latency(mut seconds: Vec<f64>) -> Value {
     })
 }
 
-/// How the resident set is judged: after `warmup_s` it may rise at most `tolerance` of its
-/// value at the end of the warm-up (and at least `floor_kb`, the allocator's granularity
-/// for a small process) above it.
+/// How the resident set is judged: the level it settles at by the end of the run (the
+/// median of the last fifth of the post-warm-up samples) may lie at most `tolerance` of its
+/// level just after the warm-up (the median of the first fifth), and at least `floor_kb`
+/// (the allocator's granularity for a small process), above it. Medians, not the peak:
+/// the allocator holds freed buffers for a while and hands them back later, so a transient
+/// peak is not growth; a leak raises the level the run ends at.
 #[derive(Debug, Clone, Copy)]
 pub struct RssRule {
     pub warmup_s: f64,
@@ -30,31 +33,42 @@ pub struct RssRule {
 }
 
 /// The verdict on an `(elapsed s, KiB)` series: "bounded", "growing", or "unknown" (no
-/// sample after the warm-up), with the numbers it rests on and the least-squares slope of
-/// the post-warm-up samples.
+/// sample after the warm-up), with the levels it rests on, the peak, and the least-squares
+/// slope of the post-warm-up samples.
 pub fn rss_verdict(series: &[(f64, u64)], rule: RssRule) -> Value {
     let after: Vec<(f64, u64)> = series
         .iter()
         .copied()
         .filter(|&(t, _)| t >= rule.warmup_s)
         .collect();
-    let Some(&(_, at_warmup)) = after.first() else {
+    if after.is_empty() {
         return json!({"verdict": "unknown", "warmup_s": rule.warmup_s});
-    };
+    }
+    let fifth = after.len().div_ceil(5);
+    let at_warmup = median_kb(&after[..fifth]);
+    let at_end = median_kb(&after[after.len() - fifth..]);
     let max_after = after.iter().map(|&(_, kb)| kb).max().unwrap_or(at_warmup);
     let allowed = ((at_warmup as f64 * rule.tolerance) as u64).max(rule.floor_kb);
-    let growth = max_after.saturating_sub(at_warmup);
+    let growth = at_end.saturating_sub(at_warmup);
     json!({
         "verdict": if growth <= allowed { "bounded" } else { "growing" },
         "warmup_s": rule.warmup_s,
         "tolerance": rule.tolerance,
         "floor_kb": rule.floor_kb,
         "at_warmup_kb": at_warmup,
+        "at_end_kb": at_end,
         "max_after_warmup_kb": max_after,
         "growth_kb": growth,
         "allowed_kb": allowed,
         "slope_kb_per_min": slope(&after) * 60.0,
     })
+}
+
+/// The median resident size of some samples (the upper one of an even count).
+fn median_kb(samples: &[(f64, u64)]) -> u64 {
+    let mut kb: Vec<u64> = samples.iter().map(|&(_, kb)| kb).collect();
+    kb.sort_unstable();
+    kb[kb.len() / 2]
 }
 
 /// Least-squares slope (KiB per second); 0 for fewer than two samples.
@@ -96,6 +110,22 @@ mod tests {
         assert_eq!(v["verdict"], "growing");
         assert!((v["slope_kb_per_min"].as_f64().unwrap() - 60_000.0).abs() < 1e-6);
         assert_eq!(rss_verdict(&rising[..5], RULE)["verdict"], "unknown");
+    }
+
+    #[test]
+    fn a_transient_peak_that_is_handed_back_is_not_growth() {
+        // Freed snapshot buffers held by the allocator for a while, then returned.
+        let peak: Vec<(f64, u64)> = (0..60)
+            .map(|t| (t as f64, if (30..40).contains(&t) { 90_000 } else { 50_000 }))
+            .collect();
+        let v = rss_verdict(&peak, RULE);
+        assert_eq!(v["verdict"], "bounded");
+        assert_eq!(v["max_after_warmup_kb"], 90_000);
+        // A level that steps up and stays up is growth, even with a flat tail.
+        let step: Vec<(f64, u64)> = (0..60)
+            .map(|t| (t as f64, if t < 30 { 50_000 } else { 90_000 }))
+            .collect();
+        assert_eq!(rss_verdict(&step, RULE)["verdict"], "growing");
     }
 
     #[test]
