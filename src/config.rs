@@ -111,6 +111,15 @@ pub struct DemosSection {
     /// paper's code: `S - 1e-10 * longevity`).
     #[serde(default)]
     pub tie_break: TieBreak,
+    /// Observation bytes (MiB) the buffer server's table holds as received; beyond it,
+    /// LZ4-compressed row by row (Procgen's Buffer_1ep table has no row cap). Left out of
+    /// a resolved config at its default, so the plans (and hashes) of runs made before the
+    /// key existed stay the same: it changes how rows are held, not what any run computes.
+    #[serde(
+        default = "default_obs_memory_budget_mb",
+        skip_serializing_if = "is_default_obs_memory_budget_mb"
+    )]
+    pub obs_memory_budget_mb: u64,
 }
 
 impl DemosSection {
@@ -128,6 +137,7 @@ impl DemosSection {
             w2: default_w2(),
             row_truncation: false,
             tie_break: TieBreak::default(),
+            obs_memory_budget_mb: default_obs_memory_budget_mb(),
         }
     }
 }
@@ -143,6 +153,14 @@ fn default_w1() -> f64 {
 }
 fn default_w2() -> f64 {
     0.001
+}
+
+fn default_obs_memory_budget_mb() -> u64 {
+    headstart_buffer_server::config::DEFAULT_OBS_MEMORY_BUDGET_MB
+}
+
+fn is_default_obs_memory_budget_mb(mb: &u64) -> bool {
+    *mb == default_obs_memory_budget_mb()
 }
 
 /// PPO values of the paper's Table A.

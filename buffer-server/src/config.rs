@@ -80,7 +80,14 @@ pub struct DemosConfig {
     pub tie_break: TieBreak,
     /// Seeds the replication draws.
     pub seed: u64,
+    /// Observation bytes (MiB) the table holds as received; episodes stored beyond it are
+    /// held LZ4-compressed row by row (Procgen's Buffer_1ep table has no row cap).
+    pub obs_memory_budget_mb: u64,
 }
+
+/// `demos.obs_memory_budget_mb` unless set: 1 GiB of observations as received (a
+/// MiniGrid table of 10k rows holds 1.5 MB).
+pub const DEFAULT_OBS_MEMORY_BUDGET_MB: u64 = 1024;
 
 impl Default for DemosConfig {
     fn default() -> Self {
@@ -95,6 +102,7 @@ impl Default for DemosConfig {
             row_truncation: false,
             tie_break: TieBreak::Newer,
             seed: 0,
+            obs_memory_budget_mb: DEFAULT_OBS_MEMORY_BUDGET_MB,
         }
     }
 }

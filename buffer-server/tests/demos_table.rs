@@ -137,7 +137,7 @@ fn one_per_level_keeps_best_return_then_fewest_steps_and_no_cap() {
     assert_eq!(held(&t), [(5, 4)]);
     t.insert(vec![episode(5, &[7, 7, 7, 7], 0.8)], Origin::Online); // full tie: holder stays
     let (_, holder) = t.episodes().next().unwrap();
-    assert_eq!(&holder.episode.observations[..], &[1, 2, 3, 4]);
+    assert_eq!(&DemoTable::export(holder).observations[..], &[1, 2, 3, 4]);
     t.insert(vec![episode(5, &[1], 0.1)], Origin::Online); // lower return loses
     // Level 6 never succeeds: the shortest failed episode is kept (the paper's max_score=0).
     t.insert(
@@ -309,4 +309,82 @@ fn the_longevity_tie_break_lets_a_slightly_lower_newer_episode_win() {
     };
     assert_eq!(run(TieBreak::Newer), [(0, 1)]);
     assert_eq!(run(TieBreak::Longevity), [(2, 1)]);
+}
+
+/// Episodes of varied length and return on a few levels, some repeating observations.
+fn varied_episodes() -> Vec<headstart_proto::v1::Episode> {
+    (0..40u64)
+        .map(|i| {
+            let steps = 1 + (i * 7 % 11) as usize;
+            let obs: Vec<u8> = (0..steps).map(|t| ((i as usize * 3 + t) % 13) as u8).collect();
+            episode(i % 9, &obs, (i % 4) as f32 * 0.25)
+        })
+        .collect()
+}
+
+#[test]
+fn observations_past_the_memory_budget_are_held_compressed_and_read_back_exactly() {
+    let config = |budget_mb| DemosConfig {
+        capacity: 60,
+        row_truncation: true,
+        obs_memory_budget_mb: budget_mb,
+        ..DemosConfig::default()
+    };
+    let (mut raw, mut lz4) = (DemoTable::new(config(1024)), DemoTable::new(config(0)));
+    for e in varied_episodes() {
+        raw.insert(vec![e.clone()], Origin::Online);
+        lz4.insert(vec![e], Origin::Online);
+    }
+    let (raw_stats, lz4_stats) = (raw.stats(), lz4.stats());
+    assert!(raw_stats.obs_bytes_raw > 0 && raw_stats.obs_bytes_lz4 == 0, "{raw_stats:?}");
+    assert!(lz4_stats.obs_bytes_raw == 0 && lz4_stats.obs_bytes_lz4 > 0, "{lz4_stats:?}");
+    // Compression changes nothing a reader sees: rows held, samples, exports (a truncated
+    // episode included), scores.
+    assert_eq!(held(&raw), held(&lz4));
+    assert!(raw.episodes().any(|(_, s)| s.kept_rows < s.profile.steps));
+    for seed in 0..5 {
+        assert_eq!(raw.sample(64, seed).unwrap(), lz4.sample(64, seed).unwrap());
+    }
+    for ((_, a), (_, b)) in raw.episodes().zip(lz4.episodes()) {
+        assert_eq!(DemoTable::export(a), DemoTable::export(b));
+        assert_eq!(a.whole(), b.whole());
+        assert_eq!(a.score, b.score);
+    }
+    // A snapshot keeps whole episodes; restored, the table reads the same.
+    let stored: Vec<_> = lz4
+        .episodes()
+        .map(|(id, s)| (id, s.whole(), s.pinned, s.replica, s.kept_rows))
+        .collect();
+    let counts: Vec<_> = lz4.counts().entries().map(|(k, c)| (k.to_vec(), c)).collect();
+    let restored = DemoTable::restore(config(0), counts, stored, lz4.next_id(), lz4.batches());
+    restored.check_invariants().unwrap();
+    let mut restored = restored;
+    assert_eq!(restored.sample(64, 3).unwrap(), raw.sample(64, 3).unwrap());
+    assert_eq!(restored.stats(), lz4_stats);
+    raw.check_invariants().unwrap();
+    lz4.check_invariants().unwrap();
+}
+
+#[test]
+fn without_s_local_and_s_global_no_observation_is_counted() {
+    let buffer1ep = |w1, w2| {
+        DemoTable::new(DemosConfig {
+            rank: Rank::OnePerLevel,
+            w1,
+            w2,
+            ..DemosConfig::default()
+        })
+    };
+    let (mut counted, mut uncounted) = (buffer1ep(0.1, 0.001), buffer1ep(0.0, 0.0));
+    for e in varied_episodes() {
+        counted.insert(vec![e.clone()], Origin::Online);
+        uncounted.insert(vec![e], Origin::Online);
+    }
+    assert!(counted.stats().distinct_observations > 0);
+    assert_eq!(uncounted.stats().distinct_observations, 0);
+    assert!(uncounted.counts().is_empty());
+    // Buffer_1ep keeps by return and length: the same episodes either way.
+    assert_eq!(held(&counted), held(&uncounted));
+    assert_eq!(counted.sample(32, 1).unwrap(), uncounted.sample(32, 1).unwrap());
+    uncounted.check_invariants().unwrap();
 }

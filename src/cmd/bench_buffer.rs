@@ -10,6 +10,8 @@
 //!
 //! - `soak` and `broadcast`: load on a real `headstart buffer-server` process
 //!   ([`super::bench_soak`]).
+//! - `buffer1ep`: the memory of the paper's Buffer_1ep table on Procgen episodes
+//!   ([`super::bench_buffer1ep`]).
 //!
 //! Episodes come from a demo dataset (`demos generate ...`), cycled as needed.
 
@@ -41,6 +43,9 @@ pub enum Phase {
     Soak,
     /// One weights version to N WatchWeights subscribers, version after version.
     Broadcast,
+    /// Buffer_1ep's table (one episode per level, no row cap) on random-policy Procgen
+    /// episodes: what it holds in memory.
+    Buffer1ep,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -82,6 +87,18 @@ pub struct BufferBenchArgs {
     /// Ingest: episodes per call.
     #[arg(long, default_value_t = 4)]
     pub episodes_per_call: usize,
+    /// Buffer1ep: the Procgen game.
+    #[arg(long, default_value = "procgen:ninja")]
+    pub task: String,
+    /// Buffer1ep: training levels (the paper: 200).
+    #[arg(long, default_value_t = 200)]
+    pub levels: u32,
+    /// Buffer1ep: frames of the random policy (16 envs).
+    #[arg(long, default_value_t = 200_000)]
+    pub frames: u64,
+    /// Buffer1ep: the table's `demos.obs_memory_budget_mb`.
+    #[arg(long, default_value_t = headstart_buffer_server::config::DEFAULT_OBS_MEMORY_BUDGET_MB)]
+    pub obs_budget_mb: u64,
     #[command(flatten)]
     pub soak: super::bench_soak::SoakArgs,
 }
@@ -103,12 +120,14 @@ fn load(path: &PathBuf) -> anyhow::Result<Vec<Episode>> {
 }
 
 pub fn bench(args: BufferBenchArgs) -> anyhow::Result<()> {
-    if args.phase == Phase::Broadcast {
-        return super::bench_soak::broadcast(&args);
+    match args.phase {
+        Phase::Broadcast => return super::bench_soak::broadcast(&args),
+        Phase::Buffer1ep => return super::bench_buffer1ep::buffer1ep(&args),
+        _ => {}
     }
     let Some(path) = &args.episodes else {
         return Err(bad_input(
-            "--episodes FILE is needed by every phase but broadcast",
+            "--episodes FILE is needed by every phase but broadcast and buffer1ep",
         ));
     };
     let episodes = load(path)?;
@@ -126,7 +145,7 @@ pub fn bench(args: BufferBenchArgs) -> anyhow::Result<()> {
                 .collect();
             super::bench_soak::soak(&args, online, episodes)
         }
-        Phase::Broadcast => unreachable!("handled above"),
+        Phase::Broadcast | Phase::Buffer1ep => unreachable!("handled above"),
     }
 }
 

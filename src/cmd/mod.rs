@@ -9,6 +9,7 @@ pub use tls::{ServerTlsArgs, TlsArgs};
 pub mod actor;
 pub mod bench;
 pub mod bench_buffer;
+pub mod bench_buffer1ep;
 pub mod bench_learner;
 pub mod bench_soak;
 pub mod bench_train;

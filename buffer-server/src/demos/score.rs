@@ -20,6 +20,14 @@ pub struct ObsProfile {
 }
 
 impl ObsProfile {
+    /// The profile of `steps` rows whose observations are not counted (no ids).
+    pub fn uncounted(steps: usize) -> Self {
+        Self {
+            steps,
+            distinct: Vec::new(),
+        }
+    }
+
     pub fn new(ids: &[ObsId]) -> Self {
         let mut distinct: Vec<(ObsId, u32)> = Vec::new();
         let mut position: std::collections::HashMap<ObsId, usize> =

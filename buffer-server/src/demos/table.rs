@@ -9,6 +9,7 @@
 //! index (observation id -> stored episodes holding it) names exactly the episodes to
 //! rescore, each recomputed from scratch (no drift), and only their rank keys move.
 
+mod held_obs;
 mod read;
 mod restore;
 
@@ -22,6 +23,7 @@ use super::counts::{ObsId, VisitCounts};
 use super::rank::{RankKey, TotalF64};
 use super::score::{self, ObsProfile, Weights};
 use crate::config::{DemosConfig, Fill, OfflinePolicy, Rank, TieBreak};
+pub use held_obs::HeldObs;
 
 /// The paper's longevity penalty per later insertion (`TieBreak::Longevity`).
 const LONGEVITY_WEIGHT: f64 = 1e-10;
@@ -38,7 +40,12 @@ pub enum Origin {
 /// One episode in the table.
 #[derive(Debug, Clone)]
 pub struct StoredEpisode {
+    /// Everything but the observations (`episode.observations` is empty: they are in
+    /// `obs`; [`DemoTable::export`] and [`StoredEpisode::whole`] put them back).
     pub episode: Episode,
+    pub obs: HeldObs,
+    /// Bytes per observation.
+    pub obs_len: usize,
     pub profile: ObsProfile,
     pub ext: f64,
     pub local: f64,
@@ -52,8 +59,12 @@ pub struct StoredEpisode {
 }
 
 impl StoredEpisode {
-    fn obs_len(&self) -> usize {
-        self.episode.observations.len() / self.profile.steps
+    /// The episode as it was inserted: every step, the rows cut off by truncation included
+    /// (what snapshots keep).
+    pub fn whole(&self) -> Episode {
+        let mut episode = self.episode.clone();
+        episode.observations = self.obs.first_rows(self.profile.steps, self.obs_len);
+        episode
     }
 }
 
@@ -92,6 +103,9 @@ pub struct DemoStats {
     pub mean_return: f64,
     pub mean_length: f64,
     pub distinct_observations: u64,
+    /// Observation bytes held in memory as received, and LZ4-compressed.
+    pub obs_bytes_raw: u64,
+    pub obs_bytes_lz4: u64,
 }
 
 #[derive(Debug)]
@@ -107,6 +121,9 @@ pub struct DemoTable {
     level_best: HashMap<(String, u64), u64>,
     rows: usize,
     pinned_rows: usize,
+    /// Observation bytes held uncompressed / compressed ([`HeldObs::held_bytes`]).
+    obs_bytes_raw: usize,
+    obs_bytes_lz4: usize,
     next_id: u64,
     /// Batches applied so far (seeds each batch's replication draws).
     batches: u64,
@@ -125,6 +142,8 @@ impl DemoTable {
             level_best: HashMap::new(),
             rows: 0,
             pinned_rows: 0,
+            obs_bytes_raw: 0,
+            obs_bytes_lz4: 0,
             next_id: 0,
             batches: 0,
             sampler: None,
@@ -141,6 +160,27 @@ impl DemoTable {
             w1: self.config.w1,
             w2: self.config.w2,
         }
+    }
+
+    /// Whether the visit counts are kept: only S_local and S_global read them, so with
+    /// `w1 = w2 = 0` (Buffer_1ep, Procgen's RAPID weights) no observation is interned. On
+    /// Procgen every frame is a new observation (12 KiB each), so counting them would hold
+    /// every frame ever seen.
+    fn counts_observations(&self) -> bool {
+        self.config.w1 != 0.0 || self.config.w2 != 0.0
+    }
+
+    /// The observation profile of an episode's rows (interned when counts are kept).
+    fn profile_of(&mut self, observations: &[u8], steps: usize) -> ObsProfile {
+        if !self.counts_observations() {
+            return ObsProfile::uncounted(steps);
+        }
+        let obs_len = observations.len() / steps;
+        let ids: Vec<ObsId> = observations
+            .chunks_exact(obs_len)
+            .map(|obs| self.counts.intern(obs))
+            .collect();
+        ObsProfile::new(&ids)
     }
 
     fn pins(&self, origin: Origin) -> bool {
@@ -171,13 +211,7 @@ impl DemoTable {
         let mut new_ids = Vec::with_capacity(episodes.len());
         for episode in episodes {
             let steps = episode.actions.len();
-            let obs_len = episode.observations.len() / steps;
-            let ids: Vec<ObsId> = episode
-                .observations
-                .chunks_exact(obs_len)
-                .map(|obs| self.counts.intern(obs))
-                .collect();
-            let profile = ObsProfile::new(&ids);
+            let profile = self.profile_of(&episode.observations, steps);
             // Counts first: every finished episode counts +1 per step (repeats included)
             // before any score is computed, as the paper's counter does.
             for &(id, times) in &profile.distinct {
@@ -202,8 +236,32 @@ impl DemoTable {
         outcome
     }
 
-    /// Adds an episode (score not yet computed) and indexes its observations.
-    fn store(&mut self, episode: Episode, profile: ObsProfile, pinned: bool, replica: bool) -> u64 {
+    /// Adds an episode (score not yet computed) and indexes its observations. They are
+    /// held as received while the table's uncompressed observations stay within
+    /// `demos.obs_memory_budget_mb`, and compressed beyond it.
+    fn store(&mut self, mut episode: Episode, profile: ObsProfile, pinned: bool, replica: bool) -> u64 {
+        let observations = std::mem::take(&mut episode.observations);
+        let obs_len = observations.len() / profile.steps;
+        let budget = self.config.obs_memory_budget_mb.saturating_mul(1 << 20);
+        let obs = if (self.obs_bytes_raw + observations.len()) as u64 > budget {
+            HeldObs::compress(&observations, obs_len)
+        } else {
+            HeldObs::Raw(observations)
+        };
+        self.store_held(episode, obs, obs_len, profile, pinned, replica)
+    }
+
+    /// [`Self::store`] of an episode whose observations are already held.
+    fn store_held(
+        &mut self,
+        episode: Episode,
+        obs: HeldObs,
+        obs_len: usize,
+        profile: ObsProfile,
+        pinned: bool,
+        replica: bool,
+    ) -> u64 {
+        *self.obs_bytes_mut(&obs) += obs.held_bytes();
         let id = self.next_id;
         self.next_id += 1;
         for &(obs, _) in &profile.distinct {
@@ -224,6 +282,8 @@ impl DemoTable {
             id,
             StoredEpisode {
                 episode,
+                obs,
+                obs_len,
                 profile,
                 ext,
                 local,
@@ -236,6 +296,14 @@ impl DemoTable {
         );
         self.sampler = None;
         id
+    }
+
+    fn obs_bytes_mut(&mut self, obs: &HeldObs) -> &mut usize {
+        if obs.is_compressed() {
+            &mut self.obs_bytes_lz4
+        } else {
+            &mut self.obs_bytes_raw
+        }
     }
 
     fn key(&self, id: u64, stored: &StoredEpisode) -> RankKey {
@@ -301,6 +369,7 @@ impl DemoTable {
         if stored.pinned {
             self.pinned_rows -= stored.kept_rows;
         }
+        *self.obs_bytes_mut(&stored.obs) -= stored.obs.held_bytes();
         let level = (stored.episode.env_id.clone(), stored.episode.level_seed);
         if self.level_best.get(&level) == Some(&id) {
             self.level_best.remove(&level);
@@ -382,12 +451,14 @@ impl DemoTable {
                 return made;
             }
             let source = &self.episodes[&fitting[rng.random_range(0..fitting.len())]];
-            let (episode, profile, pinned) = (
+            let (episode, obs, obs_len, profile, pinned) = (
                 source.episode.clone(),
+                source.obs.clone(),
+                source.obs_len,
                 source.profile.clone(),
                 source.pinned,
             );
-            let id = self.store(episode, profile, pinned, true);
+            let id = self.store_held(episode, obs, obs_len, profile, pinned, true);
             self.rescore(id);
             made += 1;
         }

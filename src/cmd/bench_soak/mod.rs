@@ -18,7 +18,7 @@
 
 mod broadcast;
 mod roles;
-mod server;
+pub(super) mod server;
 mod summary;
 
 use std::sync::Arc;

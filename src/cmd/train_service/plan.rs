@@ -24,6 +24,7 @@ pub fn server_config(config: &RunConfig) -> ServerConfig {
             row_truncation: demos.row_truncation,
             tie_break: demos.tie_break,
             seed: config.actors.seed,
+            obs_memory_budget_mb: demos.obs_memory_budget_mb,
             ..DemosConfig::default()
         };
     }

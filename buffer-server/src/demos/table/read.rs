@@ -28,7 +28,7 @@ impl DemoTable {
                 .collect()
         });
         let mut rng = Pcg64::seed_from_u64(seed);
-        let obs_len = episodes.values().next().map_or(0, StoredEpisode::obs_len);
+        let obs_len = episodes.values().next().map_or(0, |stored| stored.obs_len);
         let mut observations = Vec::with_capacity(batch * obs_len);
         let mut actions = Vec::with_capacity(batch);
         for _ in 0..batch {
@@ -37,9 +37,7 @@ impl DemoTable {
             let (end, id) = ends[at];
             let stored = &episodes[&id];
             let step = row - (end - stored.kept_rows);
-            let len = stored.obs_len();
-            observations
-                .extend_from_slice(&stored.episode.observations[step * len..(step + 1) * len]);
+            stored.obs.copy_row(step, stored.obs_len, &mut observations);
             actions.push(stored.episode.actions[step]);
         }
         Ok((observations, actions))
@@ -66,6 +64,8 @@ impl DemoTable {
             mean_return: ratio(self.episodes.values().map(|s| s.ext).sum()),
             mean_length: ratio(self.rows as f64),
             distinct_observations: self.counts.len() as u64,
+            obs_bytes_raw: self.obs_bytes_raw as u64,
+            obs_bytes_lz4: self.obs_bytes_lz4 as u64,
         }
     }
 
@@ -94,9 +94,8 @@ impl DemoTable {
     pub fn export(stored: &StoredEpisode) -> Episode {
         let mut episode = stored.episode.clone();
         let kept = stored.kept_rows;
+        episode.observations = stored.obs.first_rows(kept, stored.obs_len);
         if kept < stored.profile.steps {
-            let len = stored.obs_len();
-            episode.observations = episode.observations.slice(..kept * len);
             episode.actions = episode.actions.slice(..kept);
             episode.rewards.truncate(kept);
         }

@@ -4,8 +4,7 @@ use headstart_proto::v1::Episode;
 
 use super::DemoTable;
 use crate::config::{DemosConfig, Rank};
-use crate::demos::counts::ObsId;
-use crate::demos::score::{self, ObsProfile};
+use crate::demos::score;
 
 impl DemoTable {
     /// Rebuilds a table from a snapshot: the visit counts in id order, then the stored
@@ -18,20 +17,19 @@ impl DemoTable {
         batches: u64,
     ) -> Self {
         let mut table = Self::new(config);
-        for (key, count) in counts {
-            let id = table.counts.intern(&key);
-            table.counts.add(id, count);
+        // Without S_local and S_global nothing reads the counts (`counts_observations`):
+        // a snapshot's counts are then left out, as the table would not have kept them.
+        if table.counts_observations() {
+            for (key, count) in counts {
+                let id = table.counts.intern(&key);
+                table.counts.add(id, count);
+            }
         }
         for (id, episode, pinned, replica, kept_rows) in stored {
             let steps = episode.actions.len();
-            let obs_len = episode.observations.len() / steps;
-            let ids: Vec<ObsId> = episode
-                .observations
-                .chunks_exact(obs_len)
-                .map(|obs| table.counts.intern(obs))
-                .collect();
+            let profile = table.profile_of(&episode.observations, steps);
             table.next_id = id;
-            let id = table.store(episode, ObsProfile::new(&ids), pinned, replica);
+            let id = table.store(episode, profile, pinned, replica);
             let stored = table.episodes.get_mut(&id).expect("just stored");
             let cut = steps - kept_rows.min(steps);
             stored.kept_rows -= cut;
