@@ -270,7 +270,7 @@ fn restore_gives_back_the_same_table() {
             .map(|(k, c)| (k.to_vec(), c))
             .collect::<Vec<_>>(),
         t.episodes()
-            .map(|(id, s)| (id, s.episode.clone(), s.pinned, s.replica, s.kept_rows))
+            .map(|(id, s)| (id, s.whole(), s.pinned, s.replica, s.kept_rows))
             .collect::<Vec<_>>(),
         t.next_id(),
         t.batches(),
@@ -331,24 +331,29 @@ fn observations_past_the_memory_budget_are_held_compressed_and_read_back_exactly
         ..DemosConfig::default()
     };
     let (mut raw, mut lz4) = (DemoTable::new(config(1024)), DemoTable::new(config(0)));
-    for e in varied_episodes() {
+    let same_exports = |raw: &DemoTable, lz4: &DemoTable| {
+        for ((_, a), (_, b)) in raw.episodes().zip(lz4.episodes()) {
+            assert_eq!(DemoTable::export(a), DemoTable::export(b));
+            assert_eq!(a.whole(), b.whole());
+            assert_eq!(a.score, b.score);
+        }
+    };
+    let mut cut_seen = false;
+    for e in varied_episodes().into_iter().chain(varied_episodes()) {
         raw.insert(vec![e.clone()], Origin::Online);
         lz4.insert(vec![e], Origin::Online);
+        same_exports(&raw, &lz4);
+        cut_seen |= raw.episodes().any(|(_, s)| s.kept_rows < s.profile.steps);
     }
+    assert!(cut_seen, "no episode was ever truncated: the test misses the cut export");
     let (raw_stats, lz4_stats) = (raw.stats(), lz4.stats());
     assert!(raw_stats.obs_bytes_raw > 0 && raw_stats.obs_bytes_lz4 == 0, "{raw_stats:?}");
     assert!(lz4_stats.obs_bytes_raw == 0 && lz4_stats.obs_bytes_lz4 > 0, "{lz4_stats:?}");
-    // Compression changes nothing a reader sees: rows held, samples, exports (a truncated
-    // episode included), scores.
+    // Compression changes nothing a reader sees: rows held, samples, exports (truncated
+    // episodes included, checked after every insertion), scores.
     assert_eq!(held(&raw), held(&lz4));
-    assert!(raw.episodes().any(|(_, s)| s.kept_rows < s.profile.steps));
     for seed in 0..5 {
         assert_eq!(raw.sample(64, seed).unwrap(), lz4.sample(64, seed).unwrap());
-    }
-    for ((_, a), (_, b)) in raw.episodes().zip(lz4.episodes()) {
-        assert_eq!(DemoTable::export(a), DemoTable::export(b));
-        assert_eq!(a.whole(), b.whole());
-        assert_eq!(a.score, b.score);
     }
     // A snapshot keeps whole episodes; restored, the table reads the same.
     let stored: Vec<_> = lz4

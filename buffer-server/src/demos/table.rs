@@ -223,6 +223,13 @@ impl DemoTable {
             new_ids.push(self.store(episode, profile, pinned, false));
         }
         outcome.rescored = self.rescore_touched(touched);
+        if !self.counts_observations() {
+            // No observation was counted, so none was touched: score the new ones here.
+            for &id in &new_ids {
+                self.rescore(id);
+            }
+            outcome.rescored += new_ids.len() as u64;
+        }
         outcome.evicted += match self.config.rank {
             Rank::Rapid | Rank::Fifo => self.evict_to_capacity(),
             Rank::OnePerLevel => self.keep_best_per_level(&new_ids),
