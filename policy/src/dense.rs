@@ -83,6 +83,33 @@ pub fn matmul(dst: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
     }
 }
 
+/// This machine's `gemm` throughput, the yardstick for the products above: the GFLOP/s of
+/// one `n x n x n` product (best of 5 after a warm-up) on each of `threads` threads (1, or 2
+/// on [`crate::host_impala::pair_pool`]) at once, summed.
+pub fn square_sgemm_gflops(n: usize, threads: usize) -> f64 {
+    let one = || {
+        let a: Vec<f32> = (0..n * n).map(|i| (i % 7) as f32 * 0.1).collect();
+        let mut c = vec![0f32; n * n];
+        let m = Mat::row_major(&a, n, n);
+        matmul(&mut c, m, m, false);
+        let best = (0..5)
+            .map(|_| {
+                let t = std::time::Instant::now();
+                matmul(&mut c, m, m, false);
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min);
+        2.0 * (n * n * n) as f64 / best / 1e9
+    };
+    match crate::host_impala::pair_pool().filter(|_| threads >= 2) {
+        Some(pool) => {
+            let (x, y) = pool.install(|| rayon::join(one, one));
+            x + y
+        }
+        None => one(),
+    }
+}
+
 /// A weight matrix `[outputs, inputs]` (PyTorch's and candle's Linear layout) and a bias
 /// `[outputs]`; the same shape holds parameters, gradients and Adam moments.
 #[derive(Clone, Debug, PartialEq)]

@@ -39,6 +39,9 @@ pub enum PolicyError {
         "observation batch of {len} bytes is not a whole number of {obs_len}-byte observations (or is empty)"
     )]
     ObsShape { len: usize, obs_len: usize },
+    /// The host IMPALA path was given another architecture's spec.
+    #[error("the host IMPALA path needs an IMPALA model spec")]
+    NotImpala,
     /// Logits handed to the sampler do not match the batch.
     #[error("logits of {len} values do not split into rows of {num_actions} actions")]
     LogitsShape { len: usize, num_actions: usize },

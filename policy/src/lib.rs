@@ -7,12 +7,14 @@
 //! - [`weights`] turns parameters into safetensors bytes carrying a format version, the policy
 //!   version and the model spec, so an actor can rebuild the network from bytes alone.
 //! - [`dense`] and [`host_mlp`] run the MiniGrid MLPs on plain slices (actors' inference,
-//!   the learner's fused training path).
+//!   the learner's fused training path); [`host_impala`] runs the Procgen IMPALA network's
+//!   forward and backward on host buffers.
 //! - [`sampling`] draws actions from the categorical policy with a seeded host RNG;
 //!   [`slot_rng`] gives each global env slot its own generator.
 
 pub mod dense;
 pub mod error;
+pub mod host_impala;
 pub mod host_mlp;
 pub mod im2col;
 pub mod impala;

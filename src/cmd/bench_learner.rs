@@ -3,7 +3,9 @@
 //! synthetic inputs from a seeded RNG (the timings do not depend on the values). Prints one
 //! JSON object; `benches/learner_torch.py` does the same computation in PyTorch.
 //! `--candle-path` times the MiniGrid parts through candle's graph instead of the learner's
-//! fused CPU path.
+//! fused CPU path. IMPALA is timed both through candle's graph and through the host path
+//! (`headstart_policy::host_impala`), with the FLOPs of one pass and the machine's `gemm`
+//! peak (one large square product per thread) beside them.
 
 use std::time::Instant;
 
@@ -13,6 +15,7 @@ use clap::Args;
 use headstart_learner::{
     Backend, BcConfig, DemoRows, Learner, LearnerConfig, PpoConfig, Rollout, seeded_rng,
 };
+use headstart_policy::host_impala::{HostImpala, ImpalaWork};
 use headstart_policy::{ModelSpec, Network, Params};
 use rand::Rng;
 use rand_pcg::Pcg64;
@@ -146,7 +149,18 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
         Ok(())
     })?;
 
-    let impala = if args.impala_iters > 0 {
+    // The host path's thread count follows RAYON_NUM_THREADS as candle's does (1: its two
+    // shards run in turn on the calling thread).
+    let threads = std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .unwrap_or(2)
+        .clamp(1, 2);
+    let mut impala = serde_json::Value::Null;
+    let mut impala_host = serde_json::Value::Null;
+    let mut impala_gflop = serde_json::Value::Null;
+    let mut gemm_peak = serde_json::Value::Null;
+    if args.impala_iters > 0 {
         let spec = ModelSpec::procgen();
         let params = Params::init(&spec, &mut seeded_rng(0, 1), &device)?;
         let net = Network::new(&spec, &params.tensor_map(), &device)?;
@@ -163,10 +177,33 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
                 .context("no gradient")?;
             Ok(())
         })?;
-        summary(times)
-    } else {
-        serde_json::Value::Null
-    };
+        impala = summary(times);
+
+        // The same loss on the host path: dL/dlogits = dL/dvalues = 1.
+        let host = HostImpala::from_tensors(&spec, &params.tensor_map())?;
+        let mut work = ImpalaWork::new(threads == 2);
+        let mut grads = host.zero_grads();
+        let d_logits = vec![1f32; args.impala_batch * spec.num_actions()];
+        let d_values = vec![1f32; args.impala_batch];
+        let times = time(
+            "IMPALA host forward+backward",
+            1,
+            args.impala_iters.max(5),
+            || {
+                host.forward(&obs, &mut work)?;
+                host.backward(&mut work, &d_logits, &d_values, &mut grads);
+                Ok(())
+            },
+        )?;
+        let flops = host.fwd_bwd_flops(args.impala_batch);
+        let mut host_summary = summary(times);
+        let median_s = host_summary["median_ms"].as_f64().unwrap_or(f64::NAN) / 1e3;
+        host_summary["gflop_per_s"] = serde_json::json!(flops / median_s / 1e9);
+        host_summary["threads"] = serde_json::json!(threads);
+        impala_host = host_summary;
+        impala_gflop = serde_json::json!(flops / 1e9);
+        gemm_peak = serde_json::json!(headstart_policy::dense::square_sgemm_gflops(1024, threads));
+    }
 
     let out = serde_json::json!({
         "bench": "learner",
@@ -177,7 +214,12 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
         "rayon_threads": std::env::var("RAYON_NUM_THREADS").ok(),
         "ppo_update_2048x4x4": summary(ppo),
         "bc_step_256": summary(bc),
+        // candle's graph, then the host path (its GFLOP/s from the FLOPs of one pass).
         "impala_fwd_bwd": impala,
+        "impala_host_fwd_bwd": impala_host,
+        "impala_fwd_bwd_gflop": impala_gflop,
+        // One 1024^3 product through `gemm` on each of `threads` threads at once, summed.
+        "gemm_peak_gflop_per_s": gemm_peak,
         "impala_batch": args.impala_batch,
     });
     println!("{out}");

@@ -1,0 +1,325 @@
+//! The Procgen IMPALA network ([`crate::impala`]) on host f32 buffers: forward (logits and
+//! values) and backward (every parameter's gradient from dL/dlogits and dL/dvalues), with
+//! no tensor graph. candle's graph allocates every intermediate and took 9-14 s for a
+//! forward+backward at batch 256 on the 2-core CPU (docs/BENCHMARKS.md); this path keeps
+//! every buffer between calls (grown only when the batch grows) and spends its time in
+//! `gemm` products.
+//!
+//! - [`conv`]: 3x3 convolutions as im2col + one `gemm` per sample; the input gradient is the
+//!   flipped-kernel convolution of the output gradient.
+//! - [`pool`]: the 3x3 / stride 2 / pad 1 max-pool with saved argmax indices.
+//! - `shard` / `backward`: one thread's samples through the whole network and back.
+//!
+//! Layout: NCHW, one sample at a time, chosen by measurement (docs/BENCHMARKS.md, "host
+//! IMPALA path"): with the pixels as the long axis of every product (`[Cout, 9 Cin] x
+//! [9 Cin, H W]`), `gemm`'s AVX2 micro-kernel (24 rows x 4 columns of the column-major
+//! problem) runs along the pixels, where NHWC puts the 16 or 32 channels there and fills
+//! only part of each 24-row tile.
+//!
+//! Threads: the batch is split into [`SHARDS`] fixed halves, each run start to end on one
+//! thread of a persistent pair ([`pair_pool`]) with its own gradient sums, added in a fixed
+//! order at the end: the result does not depend on whether the second thread ran (the
+//! per-shard split is part of the arithmetic). `gemm`'s own parallelism splits single
+//! products, too small here to pay for the hand-off (measured, docs/BENCHMARKS.md).
+
+mod backward;
+mod conv;
+pub mod layer;
+mod pool;
+mod shard;
+
+use std::collections::HashMap;
+
+use candle_core::Tensor;
+
+use crate::dense::Dense;
+use crate::error::PolicyError;
+use crate::params::check_tensors;
+use crate::spec::ModelSpec;
+use shard::Shard;
+
+/// How many pieces a batch is cut into (one per thread of [`pair_pool`]).
+pub const SHARDS: usize = 2;
+
+/// One ConvSequence's sizes: input `[cin, h, w]`, conv output `[cout, h, w]`, pooled (and
+/// residual) `[cout, ph, pw]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct StageShape {
+    cin: usize,
+    cout: usize,
+    h: usize,
+    w: usize,
+    ph: usize,
+    pw: usize,
+}
+
+impl StageShape {
+    fn input_len(&self) -> usize {
+        self.cin * self.h * self.w
+    }
+
+    fn pooled_len(&self) -> usize {
+        self.cout * self.ph * self.pw
+    }
+}
+
+/// The sizes of an IMPALA [`ModelSpec`].
+#[derive(Clone, Debug, PartialEq)]
+struct Geometry {
+    height: usize,
+    width: usize,
+    channels: usize,
+    stages: Vec<StageShape>,
+    num_actions: usize,
+}
+
+impl Geometry {
+    fn new(spec: &ModelSpec) -> Result<Self, PolicyError> {
+        let ModelSpec::Impala {
+            height,
+            width,
+            channels,
+            depths,
+            num_actions,
+            ..
+        } = spec
+        else {
+            return Err(PolicyError::NotImpala);
+        };
+        let (mut cin, mut h, mut w) = (*channels, *height, *width);
+        let mut stages = Vec::new();
+        for &cout in depths {
+            let (ph, pw) = (pool::pooled_len(h), pool::pooled_len(w));
+            stages.push(StageShape {
+                cin,
+                cout,
+                h,
+                w,
+                ph,
+                pw,
+            });
+            (cin, h, w) = (cout, ph, pw);
+        }
+        Ok(Self {
+            height: *height,
+            width: *width,
+            channels: *channels,
+            stages,
+            num_actions: *num_actions,
+        })
+    }
+
+    fn obs_len(&self) -> usize {
+        self.height * self.width * self.channels
+    }
+}
+
+/// The parameters of one IMPALA network on the host, layer by layer in [`layer::names`]
+/// order; a conv's weight is PyTorch's `[Cout, Cin, 3, 3]` flattened to `[Cout, Cin * 9]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostImpala {
+    geo: Geometry,
+    pub layers: Vec<Dense>,
+}
+
+/// Buffers for forward and backward passes, kept between calls: the activations of the
+/// last forward pass (which [`HostImpala::backward`] reads), its outputs, the threads.
+pub struct ImpalaWork {
+    shards: [Shard; SHARDS],
+    logits: Vec<f32>,
+    values: Vec<f32>,
+    parallel: bool,
+}
+
+impl ImpalaWork {
+    /// `parallel`: run the two shards on [`pair_pool`] (else one after the other, the same
+    /// arithmetic).
+    pub fn new(parallel: bool) -> Self {
+        Self {
+            shards: Default::default(),
+            logits: Vec::new(),
+            values: Vec::new(),
+            parallel,
+        }
+    }
+
+    /// `[B, num_actions]` logits of the last forward pass.
+    pub fn logits(&self) -> &[f32] {
+        &self.logits
+    }
+
+    /// `[B]` values of the last forward pass.
+    pub fn values(&self) -> &[f32] {
+        &self.values
+    }
+}
+
+/// Runs `f` on each shard with its own input, on [`pair_pool`] when `parallel`.
+fn run_shards<I: Send, T: Send>(
+    shards: &mut [Shard; SHARDS],
+    parallel: bool,
+    [in_a, in_b]: [I; SHARDS],
+    f: impl Fn(&mut Shard, I) -> T + Sync,
+) -> [T; SHARDS] {
+    let [a, b] = shards;
+    match pair_pool().filter(|_| parallel) {
+        Some(pool) => {
+            let (x, y) = pool.install(|| rayon::join(|| f(a, in_a), || f(b, in_b)));
+            [x, y]
+        }
+        None => [f(a, in_a), f(b, in_b)],
+    }
+}
+
+/// The first shard's row count out of `batch` (it takes `ceil(batch / 2)`, the second the
+/// rest).
+fn first_shard_rows(batch: usize) -> usize {
+    batch.div_ceil(SHARDS)
+}
+
+/// Two threads for the two shards, kept for the process's lifetime (`None`, and shards run
+/// in turn, if they cannot be started). Persistent and woken per call, not spawned: a new
+/// thread starts on its parent's core (see `learner/src/fused/mod.rs`).
+pub fn pair_pool() -> Option<&'static rayon::ThreadPool> {
+    static POOL: std::sync::OnceLock<Option<rayon::ThreadPool>> = std::sync::OnceLock::new();
+    POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(SHARDS)
+            .thread_name(|i| format!("host-impala-{i}"))
+            .build()
+            .ok()
+    })
+    .as_ref()
+}
+
+impl HostImpala {
+    /// Copies every parameter of `spec` (an IMPALA spec) out of `tensors` (checked against
+    /// the spec: names, shapes, dtype), e.g. a [`crate::Params::tensor_map`] or decoded
+    /// weights.
+    pub fn from_tensors(
+        spec: &ModelSpec,
+        tensors: &HashMap<String, Tensor>,
+    ) -> Result<Self, PolicyError> {
+        let geo = Geometry::new(spec)?;
+        check_tensors(spec, tensors)?;
+        let copy = |name: String| -> Result<Vec<f32>, PolicyError> {
+            let t = tensors
+                .get(&name)
+                .ok_or(PolicyError::MissingParam { name: name.clone() })?;
+            Ok(t.flatten_all()?.to_vec1::<f32>()?)
+        };
+        let layers = layer::names(geo.stages.len())
+            .into_iter()
+            .map(|l| {
+                Ok(Dense {
+                    weight: copy(format!("{l}.weight"))?,
+                    bias: copy(format!("{l}.bias"))?,
+                })
+            })
+            .collect::<Result<_, PolicyError>>()?;
+        Ok(Self { geo, layers })
+    }
+
+    /// Floating-point operations (a multiply-add is 2) of the products in one
+    /// [`Self::forward`] + [`Self::backward`] of `batch` samples: forward, weight gradients
+    /// and input gradients (all but the first conv's, whose input is the observation).
+    pub fn fwd_bwd_flops(&self, batch: usize) -> f64 {
+        let mut per_sample = 0f64;
+        for (s, shape) in self.geo.stages.iter().enumerate() {
+            let first = (shape.h * shape.w * shape.cout * shape.cin * 9) as f64;
+            let res = (shape.ph * shape.pw * shape.cout * shape.cout * 9) as f64;
+            let passes = if s == 0 { 2.0 } else { 3.0 };
+            per_sample += 2.0 * (passes * first + 3.0 * 4.0 * res);
+        }
+        let dense: usize = layer::head(&self.layers)
+            .iter()
+            .map(|l| l.weight.len())
+            .sum();
+        per_sample += 2.0 * 3.0 * dense as f64;
+        per_sample * batch as f64
+    }
+
+    /// Gradient buffers shaped as the layers, all 0.
+    pub fn zero_grads(&self) -> Vec<Dense> {
+        self.layers
+            .iter()
+            .map(|l| Dense::zeros(l.inputs(), l.outputs()))
+            .collect()
+    }
+
+    /// Forward pass of `obs` (`[B, H, W, C]` u8, slot-major, as the model takes) into
+    /// `work` (its logits and values, and what a backward pass needs).
+    pub fn forward(&self, obs: &[u8], work: &mut ImpalaWork) -> Result<(), PolicyError> {
+        let obs_len = self.geo.obs_len();
+        if obs.is_empty() || obs.len() % obs_len != 0 {
+            return Err(PolicyError::ObsShape {
+                len: obs.len(),
+                obs_len,
+            });
+        }
+        let batch = obs.len() / obs_len;
+        let actions = self.geo.num_actions;
+        work.logits.resize(batch * actions, 0.0);
+        work.values.resize(batch, 0.0);
+        let first = first_shard_rows(batch);
+        let (l0, l1) = work.logits.split_at_mut(first * actions);
+        let (v0, v1) = work.values.split_at_mut(first);
+        let (o0, o1) = obs.split_at(first * obs_len);
+        let (geo, layers) = (&self.geo, &self.layers[..]);
+        run_shards(
+            &mut work.shards,
+            work.parallel,
+            [(o0, l0, v0), (o1, l1, v1)],
+            |shard, (obs, logits, values)| shard.forward(geo, layers, obs, logits, values),
+        );
+        Ok(())
+    }
+
+    /// The gradients of every parameter (into `grads`, overwritten, shaped as
+    /// [`Self::zero_grads`]) of the loss whose gradients at the outputs of the last
+    /// [`Self::forward`] in `work` are `d_logits [B, num_actions]` and `d_values [B]`.
+    pub fn backward(
+        &self,
+        work: &mut ImpalaWork,
+        d_logits: &[f32],
+        d_values: &[f32],
+        grads: &mut [Dense],
+    ) {
+        let batch = work.values.len();
+        assert_eq!(d_values.len(), batch, "one value gradient per sample");
+        assert_eq!(
+            d_logits.len(),
+            work.logits.len(),
+            "one logit gradient per logit"
+        );
+        assert_eq!(grads.len(), self.layers.len(), "one gradient per layer");
+        let flipped: Vec<Vec<f32>> = self.layers[..self.layers.len() - 3]
+            .iter()
+            .map(conv::flipped)
+            .collect();
+        let first = first_shard_rows(batch);
+        let (l0, l1) = d_logits.split_at(first * self.geo.num_actions);
+        let (v0, v1) = d_values.split_at(first);
+        let (geo, layers, flipped) = (&self.geo, &self.layers[..], &flipped[..]);
+        run_shards(
+            &mut work.shards,
+            work.parallel,
+            [(l0, v0), (l1, v1)],
+            |shard, (dl, dv)| shard.backward(geo, layers, flipped, dl, dv),
+        );
+        let [a, b] = &work.shards;
+        for ((g, ga), gb) in grads.iter_mut().zip(&a.grads).zip(&b.grads) {
+            for (dst, src) in [
+                (&mut g.weight, (&ga.weight, &gb.weight)),
+                (&mut g.bias, (&ga.bias, &gb.bias)),
+            ] {
+                for ((d, &x), &y) in dst.iter_mut().zip(src.0).zip(src.1) {
+                    *d = x + y;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;
