@@ -42,9 +42,24 @@ impl CustomOp1 for Im2Col {
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
         let x = contiguous(storage, layout, "im2col")?;
         let (b, c, h, w) = layout.shape().dims4()?;
-        let mut out = vec![0f32; b * c * 9 * h * w];
-        im2col_3x3_into(x, b * c, h, w, false, &mut out);
-        Ok((CpuStorage::F32(out), Shape::from((b, c * 9, h * w))))
+        let hw = h * w;
+        let mut out = vec![0f32; b * c * 9 * hw];
+        for plane in 0..b * c {
+            let src = &x[plane * hw..(plane + 1) * hw];
+            for ky in 0..3 {
+                let (oy, iy, ny) = span(ky, h);
+                for kx in 0..3 {
+                    let (ox, ix, nx) = span(kx, w);
+                    let row = (plane * 9 + ky * 3 + kx) * hw;
+                    for r in 0..ny {
+                        let d = row + (oy + r) * w + ox;
+                        let s = (iy + r) * w + ix;
+                        out[d..d + nx].copy_from_slice(&src[s..s + nx]);
+                    }
+                }
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from((b, c * 9, hw))))
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
@@ -83,41 +98,6 @@ impl CustomOp1 for Col2Im {
             }
         }
         Ok((CpuStorage::F32(out), Shape::from((b, c, h, w))))
-    }
-}
-
-/// The columns of `planes` `h x w` planes (`x`, plane after plane) into `out`
-/// (`[planes * 9, h * w]`, every entry written: 0 outside the image), row `plane * 9 + ky * 3
-/// + kx` holding the plane shifted by `(ky - 1, kx - 1)`; with `relu`, of `max(x, 0)`. The
-/// custom op and the host IMPALA path ([`crate::host_impala`]) both run on this.
-pub fn im2col_3x3_into(x: &[f32], planes: usize, h: usize, w: usize, relu: bool, out: &mut [f32]) {
-    let hw = h * w;
-    assert_eq!(x.len(), planes * hw, "{planes} planes of {h}x{w}");
-    assert_eq!(out.len(), planes * 9 * hw, "im2col output size");
-    for (plane, src) in x.chunks_exact(hw).enumerate() {
-        for ky in 0..3 {
-            let (oy, iy, ny) = span(ky, h);
-            for kx in 0..3 {
-                let (ox, ix, nx) = span(kx, w);
-                let row = &mut out[(plane * 9 + ky * 3 + kx) * hw..][..hw];
-                // Output rows with no input row (the padding) and the pad columns are 0.
-                row[..oy * w].fill(0.0);
-                row[(oy + ny) * w..].fill(0.0);
-                for r in 0..ny {
-                    let dst = &mut row[(oy + r) * w..(oy + r + 1) * w];
-                    let s = &src[(iy + r) * w + ix..][..nx];
-                    dst[..ox].fill(0.0);
-                    dst[ox + nx..].fill(0.0);
-                    if relu {
-                        for (d, &v) in dst[ox..ox + nx].iter_mut().zip(s) {
-                            *d = v.max(0.0);
-                        }
-                    } else {
-                        dst[ox..ox + nx].copy_from_slice(s);
-                    }
-                }
-            }
-        }
     }
 }
 

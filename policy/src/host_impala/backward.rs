@@ -3,18 +3,18 @@
 
 use crate::dense::Dense;
 
-use super::shard::{Scratch, Shard, relu_backward, sized};
+use super::conv::Kernels;
+use super::shard::{Scratch, Shard, relu_backward, sized, to_chw};
 use super::{Geometry, conv, layer, pool};
 
 impl Shard {
     /// Overwrites `self.grads` with this shard's gradients, given `d_logits [n, A]` and
-    /// `d_values [n]` for the samples of the last [`Shard::forward`]; `flipped` holds each
-    /// conv layer's input-gradient kernel ([`conv::flipped`]).
+    /// `d_values [n]` for the samples of the last [`Shard::forward`] (conv weights in
+    /// [`Kernels::forward`] order).
     pub(super) fn backward(
         &mut self,
         geo: &Geometry,
-        layers: &[Dense],
-        flipped: &[Vec<f32>],
+        (layers, kernels): (&[Dense], &[Kernels]),
         d_logits: &[f32],
         d_values: &[f32],
     ) {
@@ -41,12 +41,12 @@ impl Shard {
         fc.backward(&self.flat, dh, n, g_fc, Some(d_flat));
         relu_backward(d_flat, &self.flat);
         for i in 0..n {
-            self.sample_backward(geo, flipped, i);
+            self.sample_backward(geo, kernels, i);
         }
     }
 
     /// Sample `i` back through the trunk, adding its share to the conv layers' gradients.
-    fn sample_backward(&mut self, geo: &Geometry, flipped: &[Vec<f32>], i: usize) {
+    fn sample_backward(&mut self, geo: &Geometry, kernels: &[Kernels], i: usize) {
         let Scratch {
             cols,
             pre_pool,
@@ -55,9 +55,11 @@ impl Shard {
             tmp2,
         } = &mut self.scratch;
         let grads = &mut self.grads;
-        let flat_len = self.d_flat.len() / self.batch;
-        grad.clear();
-        grad.extend_from_slice(&self.d_flat[i * flat_len..(i + 1) * flat_len]);
+        // dL/d(trunk output), back from candle's [C, H, W] flattening to [H, W, C].
+        let last = geo.stages.last().expect("at least one stage");
+        let flat_len = last.pooled_len();
+        let d_flat = &self.d_flat[i * flat_len..(i + 1) * flat_len];
+        to_chw(d_flat, flat_len / last.cout, sized(grad, flat_len), |v| v);
         for (s, shape) in geo.stages.iter().enumerate().rev() {
             let acts = &self.stages[s];
             let len = shape.pooled_len();
@@ -74,7 +76,15 @@ impl Shard {
                 // out = block_in + conv1(mid), mid = relu(conv0(relu(block_in))).
                 conv::accumulate_weight_grad(grad, mid, pooled_hw, false, cols, &mut grads[second]);
                 let d_mid = sized(tmp, len);
-                conv::conv(&flipped[second], None, grad, pooled_hw, false, cols, d_mid);
+                conv::conv(
+                    &kernels[second].input_grad,
+                    None,
+                    grad,
+                    pooled_hw,
+                    false,
+                    cols,
+                    d_mid,
+                );
                 relu_backward(d_mid, mid);
                 conv::accumulate_weight_grad(
                     d_mid,
@@ -85,7 +95,15 @@ impl Shard {
                     &mut grads[first],
                 );
                 let d_in = sized(tmp2, len);
-                conv::conv(&flipped[first], None, d_mid, pooled_hw, false, cols, d_in);
+                conv::conv(
+                    &kernels[first].input_grad,
+                    None,
+                    d_mid,
+                    pooled_hw,
+                    false,
+                    cols,
+                    d_in,
+                );
                 for ((g, &d), &x) in grad.iter_mut().zip(d_in.iter()).zip(block_in) {
                     if x > 0.0 {
                         *g += d;
@@ -104,7 +122,15 @@ impl Shard {
             conv::accumulate_weight_grad(d_pre, input, full, false, cols, &mut grads[index]);
             if s > 0 {
                 let d_input = sized(grad, in_len);
-                conv::conv(&flipped[index], None, d_pre, full, false, cols, d_input);
+                conv::conv(
+                    &kernels[index].input_grad,
+                    None,
+                    d_pre,
+                    full,
+                    false,
+                    cols,
+                    d_input,
+                );
             }
         }
     }

@@ -1,33 +1,94 @@
-//! The 3x3 / stride 1 / zero-pad 1 convolutions of one `[C, H, W]` sample on host slices:
-//! im2col ([`crate::im2col::im2col_3x3_into`]) into a scratch buffer, then one `gemm` product
-//! ([`crate::dense::matmul`]). The input gradient is itself such a convolution: the output
-//! gradient convolved with the kernel flipped in space and transposed in channels
-//! ([`flipped`]), so it needs no col2im scatter.
+//! The 3x3 / stride 1 / zero-pad 1 convolutions of one `[H, W, C]` (NHWC) sample on host
+//! slices: im2col into a scratch buffer (`[H W, 9 Cin]`, a row per pixel, its 9 neighbours'
+//! channels side by side), then one `gemm` product ([`crate::dense::matmul`]) with the
+//! kernel in the matching `[Cout, (ky, kx, Cin)]` order ([`Kernels`]). The input gradient is
+//! itself such a convolution: the output gradient by the kernel flipped in space and
+//! transposed in channels, so it needs no col2im scatter.
 
 use crate::dense::{Dense, Mat, matmul};
-use crate::im2col::im2col_3x3_into;
 
-/// A conv layer's weight as [`Dense`] holds it: `[Cout, Cin * 9]`, PyTorch's
-/// `[Cout, Cin, 3, 3]` flattened.
-fn inputs_of(weight: &[f32], outputs: usize) -> usize {
-    weight.len() / (outputs * 9)
+/// `cols [h * w, 9 * c]` of `x [h, w, c]` (of `max(x, 0)` with `relu`): row `y * w + x`,
+/// columns `(ky * 3 + kx) * c ..` hold pixel `(y + ky - 1, x + kx - 1)` (0 outside).
+fn im2col(x: &[f32], (h, w): (usize, usize), relu: bool, cols: &mut [f32]) {
+    let c = x.len() / (h * w);
+    for (pixel, row) in cols.chunks_exact_mut(9 * c).enumerate() {
+        let (y, xx) = (pixel / w, pixel % w);
+        for (k, seg) in row.chunks_exact_mut(c).enumerate() {
+            let (sy, sx) = ((y + k / 3).wrapping_sub(1), (xx + k % 3).wrapping_sub(1));
+            if sy >= h || sx >= w {
+                seg.fill(0.0);
+                continue;
+            }
+            let src = &x[(sy * w + sx) * c..][..c];
+            if relu {
+                for (d, &v) in seg.iter_mut().zip(src) {
+                    *d = v.max(0.0);
+                }
+            } else {
+                seg.copy_from_slice(src);
+            }
+        }
+    }
 }
 
-/// The columns of `x` (`[cin, h, w]`, `max(x, 0)` with `relu`) in `cols`, resized to fit.
-fn columns<'a>(x: &[f32], h: usize, w: usize, relu: bool, cols: &'a mut Vec<f32>) -> &'a [f32] {
-    let cin = x.len() / (h * w);
-    let len = cin * 9 * h * w;
+/// The columns of `x` in `cols`, resized to fit.
+fn columns<'a>(x: &[f32], hw: (usize, usize), relu: bool, cols: &'a mut Vec<f32>) -> &'a [f32] {
+    let len = 9 * x.len();
     if cols.len() < len {
         cols.resize(len, 0.0);
     }
-    im2col_3x3_into(x, cin, h, w, relu, &mut cols[..len]);
+    im2col(x, hw, relu, &mut cols[..len]);
     &cols[..len]
 }
 
-/// `out [cout, h * w]` = the convolution of `x [cin, h, w]` (of `max(x, 0)` with `relu`) by
-/// `weight [cout, cin * 9]`, plus `bias` when given (else overwritten).
+/// Every conv layer's kernels in the order the products need, from PyTorch's
+/// `[Cout, Cin, 3, 3]` (as [`Dense`] holds it: `[Cout, Cin * 9]`).
+pub(super) struct Kernels {
+    /// `[Cout, 9 * Cin]`, columns `(ky * 3 + kx) * Cin + ci`: the forward kernel.
+    pub(super) forward: Vec<f32>,
+    /// `[Cin, 9 * Cout]`, `[ci][(ky, kx)][co] = W[co][ci][2 - ky][2 - kx]`: the kernel of
+    /// the input gradient (convolving dL/dy, 0 outside the image, by it gives dL/dx).
+    pub(super) input_grad: Vec<f32>,
+}
+
+impl Kernels {
+    pub(super) fn new(layer: &Dense) -> Self {
+        let cout = layer.outputs();
+        let cin = layer.weight.len() / (cout * 9);
+        let mut forward = vec![0f32; layer.weight.len()];
+        let mut input_grad = vec![0f32; layer.weight.len()];
+        for co in 0..cout {
+            for ci in 0..cin {
+                for k in 0..9 {
+                    let w = layer.weight[(co * cin + ci) * 9 + k];
+                    forward[(co * 9 + k) * cin + ci] = w;
+                    input_grad[(ci * 9 + 8 - k) * cout + co] = w;
+                }
+            }
+        }
+        Self {
+            forward,
+            input_grad,
+        }
+    }
+}
+
+/// Adds a weight gradient in [`Kernels::forward`] order onto one in PyTorch's order.
+pub(super) fn add_weight_grad_in_torch_order(hwc: &[f32], cout: usize, torch: &mut [f32]) {
+    let cin = hwc.len() / (cout * 9);
+    for co in 0..cout {
+        for k in 0..9 {
+            for ci in 0..cin {
+                torch[(co * cin + ci) * 9 + k] += hwc[(co * 9 + k) * cin + ci];
+            }
+        }
+    }
+}
+
+/// `out [h * w, cout]` = the convolution of `x [h, w, cin]` (of `max(x, 0)` with `relu`) by
+/// `kernel [cout, 9 * cin]`, plus `bias` when given (else overwritten).
 pub(super) fn conv(
-    weight: &[f32],
+    kernel: &[f32],
     bias: Option<&[f32]>,
     x: &[f32],
     (h, w): (usize, usize),
@@ -36,25 +97,25 @@ pub(super) fn conv(
     out: &mut [f32],
 ) {
     let hw = h * w;
-    let cout = out.len() / hw;
-    let cin = inputs_of(weight, cout);
-    assert_eq!(x.len(), cin * hw, "conv input of {cin}x{h}x{w}");
-    let cols = columns(x, h, w, relu, cols);
+    let (cin, cout) = (x.len() / hw, out.len() / hw);
+    assert_eq!(kernel.len(), cout * 9 * cin, "a {cout}x{cin}x3x3 kernel");
+    let cols = columns(x, (h, w), relu, cols);
     if let Some(bias) = bias {
-        for (row, &b) in out.chunks_exact_mut(hw).zip(bias) {
-            row.fill(b);
+        for row in out.chunks_exact_mut(cout) {
+            row.copy_from_slice(bias);
         }
     }
     matmul(
         out,
-        Mat::row_major(weight, cout, cin * 9),
-        Mat::row_major(cols, cin * 9, hw),
+        Mat::row_major(cols, hw, 9 * cin),
+        Mat::row_major(kernel, cout, 9 * cin).t(),
         bias.is_some(),
     );
 }
 
-/// Adds this sample's share to `grad`: `dW += dy cols(x)^T`, `db += dy summed over pixels`,
-/// for the layer that computed `dy`'s output from `x` (`max(x, 0)` with `relu`).
+/// Adds this sample's share to `grad` (weight in [`Kernels::forward`] order):
+/// `dW += dy^T cols(x)`, `db += dy summed over pixels`, for the layer that computed `dy`'s
+/// output from `x` (`max(x, 0)` with `relu`).
 pub(super) fn accumulate_weight_grad(
     dy: &[f32],
     x: &[f32],
@@ -64,33 +125,17 @@ pub(super) fn accumulate_weight_grad(
     grad: &mut Dense,
 ) {
     let hw = h * w;
-    let cout = dy.len() / hw;
-    let cin = x.len() / hw;
-    let cols = columns(x, h, w, relu, cols);
+    let (cin, cout) = (x.len() / hw, dy.len() / hw);
+    let cols = columns(x, (h, w), relu, cols);
     matmul(
         &mut grad.weight,
-        Mat::row_major(dy, cout, hw),
-        Mat::row_major(cols, cin * 9, hw).t(),
+        Mat::row_major(dy, hw, cout).t(),
+        Mat::row_major(cols, hw, 9 * cin),
         true,
     );
-    for (g, row) in grad.bias.iter_mut().zip(dy.chunks_exact(hw)) {
-        *g += row.iter().sum::<f32>();
-    }
-}
-
-/// The kernel of the input gradient: `[Cin, Cout * 9]` with
-/// `flipped[ci][co][ky][kx] = weight[co][ci][2 - ky][2 - kx]`. Convolving `dL/dy` by it
-/// (zero padding, as `dy` is 0 outside the image) gives `dL/dx`.
-pub(super) fn flipped(layer: &Dense) -> Vec<f32> {
-    let cout = layer.outputs();
-    let cin = inputs_of(&layer.weight, cout);
-    let mut out = vec![0f32; layer.weight.len()];
-    for co in 0..cout {
-        for ci in 0..cin {
-            for k in 0..9 {
-                out[(ci * cout + co) * 9 + 8 - k] = layer.weight[(co * cin + ci) * 9 + k];
-            }
+    for row in dy.chunks_exact(cout) {
+        for (g, &d) in grad.bias.iter_mut().zip(row) {
+            *g += d;
         }
     }
-    out
 }

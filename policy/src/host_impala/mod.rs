@@ -5,16 +5,20 @@
 //! every buffer between calls (grown only when the batch grows) and spends its time in
 //! `gemm` products.
 //!
-//! - [`conv`]: 3x3 convolutions as im2col + one `gemm` per sample; the input gradient is the
+//! - `conv`: 3x3 convolutions as im2col + one `gemm` per sample; the input gradient is the
 //!   flipped-kernel convolution of the output gradient.
-//! - [`pool`]: the 3x3 / stride 2 / pad 1 max-pool with saved argmax indices.
+//! - `pool`: the 3x3 / stride 2 / pad 1 max-pool with saved argmax indices.
 //! - `shard` / `backward`: one thread's samples through the whole network and back.
 //!
-//! Layout: NCHW, one sample at a time, chosen by measurement (docs/BENCHMARKS.md, "host
-//! IMPALA path"): with the pixels as the long axis of every product (`[Cout, 9 Cin] x
-//! [9 Cin, H W]`), `gemm`'s AVX2 micro-kernel (24 rows x 4 columns of the column-major
-//! problem) runs along the pixels, where NHWC puts the 16 or 32 channels there and fills
-//! only part of each 24-row tile.
+//! Layout: NHWC, each sample `[H, W, C]` as Procgen gives it, one sample per product,
+//! chosen by measurement (`gemm` 0.19 on the 2-core AVX2 EPYC, best of 5, single thread):
+//! with the pixels as rows (`[H W, 9 Cin] x [9 Cin, Cout]`, dW = `dy^T [Cout, H W] x cols`)
+//! a 32x32, 16 -> 16 conv's forward product took 53 us (89 GFLOP/s) against 102 us for
+//! NCHW's `[Cout, 9 Cin] x [9 Cin, H W]`, its weight gradient 66 us against 171 us, and a
+//! 32x32, 32 -> 32 product 204 us against 757 us; only at 8x8 were the two even. NHWC
+//! im2col also copies whole pixels (`Cin` contiguous floats), the pool runs along the
+//! channels, and the observations need no transpose. candle's fc weight expects the trunk
+//! flattened `[C, H, W]`: the last stage's output is transposed once per sample for it.
 //!
 //! Threads: the batch is split into [`SHARDS`] fixed halves, each run start to end on one
 //! thread of a persistent pair ([`pair_pool`]) with its own gradient sums, added in a fixed
@@ -265,12 +269,13 @@ impl HostImpala {
         let (l0, l1) = work.logits.split_at_mut(first * actions);
         let (v0, v1) = work.values.split_at_mut(first);
         let (o0, o1) = obs.split_at(first * obs_len);
-        let (geo, layers) = (&self.geo, &self.layers[..]);
+        let kernels = self.kernels();
+        let (geo, net) = (&self.geo, (&self.layers[..], &kernels[..]));
         run_shards(
             &mut work.shards,
             work.parallel,
             [(o0, l0, v0), (o1, l1, v1)],
-            |shard, (obs, logits, values)| shard.forward(geo, layers, obs, logits, values),
+            |shard, (obs, logits, values)| shard.forward(geo, net, obs, logits, values),
         );
         Ok(())
     }
@@ -293,31 +298,42 @@ impl HostImpala {
             "one logit gradient per logit"
         );
         assert_eq!(grads.len(), self.layers.len(), "one gradient per layer");
-        let flipped: Vec<Vec<f32>> = self.layers[..self.layers.len() - 3]
-            .iter()
-            .map(conv::flipped)
-            .collect();
+        let kernels = self.kernels();
         let first = first_shard_rows(batch);
         let (l0, l1) = d_logits.split_at(first * self.geo.num_actions);
         let (v0, v1) = d_values.split_at(first);
-        let (geo, layers, flipped) = (&self.geo, &self.layers[..], &flipped[..]);
+        let (geo, net) = (&self.geo, (&self.layers[..], &kernels[..]));
         run_shards(
             &mut work.shards,
             work.parallel,
             [(l0, v0), (l1, v1)],
-            |shard, (dl, dv)| shard.backward(geo, layers, flipped, dl, dv),
+            |shard, (dl, dv)| shard.backward(geo, net, dl, dv),
         );
+        let convs = kernels.len();
         let [a, b] = &work.shards;
-        for ((g, ga), gb) in grads.iter_mut().zip(&a.grads).zip(&b.grads) {
-            for (dst, src) in [
-                (&mut g.weight, (&ga.weight, &gb.weight)),
-                (&mut g.bias, (&ga.bias, &gb.bias)),
-            ] {
-                for ((d, &x), &y) in dst.iter_mut().zip(src.0).zip(src.1) {
+        for (j, ((g, ga), gb)) in grads.iter_mut().zip(&a.grads).zip(&b.grads).enumerate() {
+            for ((d, &x), &y) in g.bias.iter_mut().zip(&ga.bias).zip(&gb.bias) {
+                *d = x + y;
+            }
+            if j < convs {
+                g.weight.fill(0.0);
+                for shard in [ga, gb] {
+                    conv::add_weight_grad_in_torch_order(&shard.weight, g.outputs(), &mut g.weight);
+                }
+            } else {
+                for ((d, &x), &y) in g.weight.iter_mut().zip(&ga.weight).zip(&gb.weight) {
                     *d = x + y;
                 }
             }
         }
+    }
+
+    /// The conv layers' kernels in the orders the products need.
+    fn kernels(&self) -> Vec<conv::Kernels> {
+        self.layers[..self.layers.len() - 3]
+            .iter()
+            .map(conv::Kernels::new)
+            .collect()
     }
 }
 

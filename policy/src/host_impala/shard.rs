@@ -5,9 +5,10 @@
 
 use crate::dense::Dense;
 
+use super::conv::Kernels;
 use super::{Geometry, StageShape, conv, layer, pool};
 
-/// What one ConvSequence keeps per sample (all `[n, C, H', W']` at the pooled size).
+/// What one ConvSequence keeps per sample (all `[n, H', W', C]` at the pooled size).
 #[derive(Default)]
 pub(super) struct StageActs {
     /// The max-pool output (the first residual block's input) and where each came from.
@@ -35,10 +36,11 @@ pub(super) struct Scratch {
 #[derive(Default)]
 pub(super) struct Shard {
     pub(super) batch: usize,
-    /// `[n, C, H, W]`: the observations / 255, NCHW.
+    /// `[n, H, W, C]`: the observations / 255.
     pub(super) x: Vec<f32>,
     pub(super) stages: Vec<StageActs>,
-    /// `relu(flatten(trunk))` `[n, F]` and `relu(fc(...))` `[n, hidden]`.
+    /// `relu(flatten(trunk))` `[n, F]` (flattened in candle's `[C, H, W]` order, which
+    /// the fc weight's columns follow) and `relu(fc(...))` `[n, hidden]`.
     pub(super) flat: Vec<f32>,
     pub(super) hidden: Vec<f32>,
     /// `[n, hidden]` gradients at the hidden layer (two heads' shares).
@@ -48,6 +50,16 @@ pub(super) struct Shard {
     pub(super) scratch: Scratch,
     /// This shard's gradient sums, one per layer (as [`super::HostImpala::layers`]).
     pub(super) grads: Vec<Dense>,
+}
+
+/// `dst [c, p]` = `f` of each element of `src [p, c]` (a transpose).
+pub(super) fn to_chw(src: &[f32], c: usize, dst: &mut [f32], f: impl Fn(f32) -> f32) {
+    let p = src.len() / c;
+    for (pixel, row) in src.chunks_exact(c).enumerate() {
+        for (ch, &v) in row.iter().enumerate() {
+            dst[ch * p + pixel] = f(v);
+        }
+    }
 }
 
 pub(super) fn sized(v: &mut Vec<f32>, len: usize) -> &mut [f32] {
@@ -96,7 +108,7 @@ impl Shard {
     pub(super) fn forward(
         &mut self,
         geo: &Geometry,
-        layers: &[Dense],
+        (layers, kernels): (&[Dense], &[Kernels]),
         obs: &[u8],
         logits: &mut [f32],
         values: &mut [f32],
@@ -106,40 +118,42 @@ impl Shard {
         if n == 0 {
             return;
         }
-        let (c, hw) = (geo.channels, geo.height * geo.width);
-        // NHWC u8 -> NCHW f32, divided (not multiplied by 1/255) as candle's graph does.
-        for (dst, src) in self
-            .x
-            .chunks_exact_mut(c * hw)
-            .zip(obs.chunks_exact(c * hw))
-        {
-            for (p, pixel) in src.chunks_exact(c).enumerate() {
-                for (ch, &v) in pixel.iter().enumerate() {
-                    dst[ch * hw + p] = f32::from(v) / 255.0;
-                }
-            }
+        // Divided (not multiplied by 1/255) as candle's graph does.
+        for (d, &v) in self.x.iter_mut().zip(obs) {
+            *d = f32::from(v) / 255.0;
         }
         let shapes = &geo.stages;
         for i in 0..n {
             for (s, shape) in shapes.iter().enumerate() {
-                self.stage_forward(layers, s, shape, i);
+                self.stage_forward(layers, kernels, s, shape, i);
             }
         }
-        let last = self.stages.last().expect("at least one stage");
-        let flat_len = last.out[1].len() / n;
-        self.flat.clear();
-        self.flat.extend(last.out[1].iter().map(|v| v.max(0.0)));
+        let last = geo.stages.last().expect("at least one stage");
+        let trunk_out = &self.stages.last().expect("at least one stage").out[1];
+        let flat = sized(&mut self.flat, trunk_out.len());
+        for (dst, src) in flat
+            .chunks_exact_mut(last.pooled_len())
+            .zip(trunk_out.chunks_exact(last.pooled_len()))
+        {
+            to_chw(src, last.cout, dst, |v| v.max(0.0));
+        }
         let [fc, actor, critic] = layer::head(layers);
         let hidden = sized(&mut self.hidden, n * fc.outputs());
-        fc.forward(&self.flat, n, hidden);
+        fc.forward(flat, n, hidden);
         relu_in_place(hidden);
         actor.forward(hidden, n, logits);
         critic.forward(hidden, n, values);
-        debug_assert_eq!(flat_len, fc.inputs());
     }
 
     /// Sample `i` through ConvSequence `s`.
-    fn stage_forward(&mut self, layers: &[Dense], s: usize, shape: &StageShape, i: usize) {
+    fn stage_forward(
+        &mut self,
+        layers: &[Dense],
+        kernels: &[Kernels],
+        s: usize,
+        shape: &StageShape,
+        i: usize,
+    ) {
         let (before, rest) = self.stages.split_at_mut(s);
         let acts = &mut rest[0];
         let in_len = shape.input_len();
@@ -150,11 +164,11 @@ impl Shard {
         let sc = &mut self.scratch;
         let full = (shape.h, shape.w);
         let pooled_hw = (shape.ph, shape.pw);
-        let conv0 = &layers[layer::conv_index(s)];
+        let index = layer::conv_index(s);
         let pre_pool = sized(&mut sc.pre_pool, shape.cout * shape.h * shape.w);
         conv::conv(
-            &conv0.weight,
-            Some(&conv0.bias),
+            &kernels[index].forward,
+            Some(&layers[index].bias),
             input,
             full,
             false,
@@ -170,10 +184,7 @@ impl Shard {
             &mut acts.argmax[at.clone()],
         );
         for b in 0..2 {
-            let (first, second) = (
-                &layers[layer::res_index(s, b, 0)],
-                &layers[layer::res_index(s, b, 1)],
-            );
+            let (first, second) = (layer::res_index(s, b, 0), layer::res_index(s, b, 1));
             let (block_in, out): (&[f32], &mut [f32]) = if b == 0 {
                 (&acts.pooled[at.clone()], &mut acts.out[0][at.clone()])
             } else {
@@ -182,8 +193,8 @@ impl Shard {
             };
             let mid = &mut acts.relu_mid[b][at.clone()];
             conv::conv(
-                &first.weight,
-                Some(&first.bias),
+                &kernels[first].forward,
+                Some(&layers[first].bias),
                 block_in,
                 pooled_hw,
                 true,
@@ -192,8 +203,8 @@ impl Shard {
             );
             relu_in_place(mid);
             conv::conv(
-                &second.weight,
-                Some(&second.bias),
+                &kernels[second].forward,
+                Some(&layers[second].bias),
                 mid,
                 pooled_hw,
                 false,
