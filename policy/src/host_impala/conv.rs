@@ -8,24 +8,32 @@
 use crate::dense::{Dense, Mat, matmul};
 
 /// `cols [h * w, 9 * c]` of `x [h, w, c]` (of `max(x, 0)` with `relu`): row `y * w + x`,
-/// columns `(ky * 3 + kx) * c ..` hold pixel `(y + ky - 1, x + kx - 1)` (0 outside).
+/// columns `(ky * 3 + kx) * c ..` hold pixel `(y + ky - 1, x + kx - 1)` (0 outside). For
+/// one `ky` the three pixels `x - 1 ..= x + 1` are side by side in `x` too: one copy each.
 fn im2col(x: &[f32], (h, w): (usize, usize), relu: bool, cols: &mut [f32]) {
     let c = x.len() / (h * w);
     for (pixel, row) in cols.chunks_exact_mut(9 * c).enumerate() {
         let (y, xx) = (pixel / w, pixel % w);
-        for (k, seg) in row.chunks_exact_mut(c).enumerate() {
-            let (sy, sx) = ((y + k / 3).wrapping_sub(1), (xx + k % 3).wrapping_sub(1));
-            if sy >= h || sx >= w {
+        let (lo, hi) = (xx.saturating_sub(1), (xx + 2).min(w));
+        // Where the first copied pixel lands in a 3-pixel segment (after a left pad).
+        let at = (lo + 1 - xx) * c;
+        let len = (hi - lo) * c;
+        for (ky, seg) in row.chunks_exact_mut(3 * c).enumerate() {
+            let sy = (y + ky).wrapping_sub(1);
+            if sy >= h {
                 seg.fill(0.0);
                 continue;
             }
-            let src = &x[(sy * w + sx) * c..][..c];
+            let src = &x[(sy * w + lo) * c..][..len];
+            seg[..at].fill(0.0);
+            seg[at + len..].fill(0.0);
+            let dst = &mut seg[at..at + len];
             if relu {
-                for (d, &v) in seg.iter_mut().zip(src) {
+                for (d, &v) in dst.iter_mut().zip(src) {
                     *d = v.max(0.0);
                 }
             } else {
-                seg.copy_from_slice(src);
+                dst.copy_from_slice(src);
             }
         }
     }

@@ -3,6 +3,8 @@
 //! `trunk.fc`, `actor_head`, `critic_head`, the names of [`crate::impala::Impala`]'s
 //! parameters (`{name}.weight`, `{name}.bias`).
 
+use std::collections::HashMap;
+
 use crate::dense::Dense;
 
 /// Convs per ConvSequence: the first, then two per residual block.
@@ -30,6 +32,21 @@ pub fn names(stages: usize) -> Vec<String> {
     }
     out.extend(["trunk.fc", "actor_head", "critic_head"].map(String::from));
     out
+}
+
+/// Every parameter name (`{layer}.weight`, `{layer}.bias`) with its layer's index and
+/// whether it is the weight.
+pub fn param_slots(stages: usize) -> HashMap<String, (usize, bool)> {
+    names(stages)
+        .into_iter()
+        .enumerate()
+        .flat_map(|(i, l)| {
+            [
+                (format!("{l}.weight"), (i, true)),
+                (format!("{l}.bias"), (i, false)),
+            ]
+        })
+        .collect()
 }
 
 /// The fully connected layer and the two heads (the last three layers).

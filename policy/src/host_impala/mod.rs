@@ -20,12 +20,14 @@
 //! channels, and the observations need no transpose. candle's fc weight expects the trunk
 //! flattened `[C, H, W]`: the last stage's output is transposed once per sample for it.
 //!
-//! Threads: the batch is split into [`SHARDS`] fixed halves, each run start to end on one
-//! thread of a persistent pair ([`pair_pool`]) with its own gradient sums, added in a fixed
-//! order at the end: the result does not depend on whether the second thread ran (the
-//! per-shard split is part of the arithmetic). `gemm`'s own parallelism splits single
-//! products, too small here to pay for the hand-off (measured, docs/BENCHMARKS.md).
-
+//! Threads: the batch is cut into [`SHARDS`] fixed pieces, each run start to end by one
+//! thread of a persistent pair ([`pair_pool`]), taken in turn by whichever thread is free,
+//! with its own gradient sums, added in shard order at the end: the result does not depend
+//! on which thread ran what, or whether the second ran at all. More pieces than threads, as
+//! on the shared 2-core machine a thread that lost its core for a while stalled a
+//! half-and-half split (two threads were slower than one, load average 5-7). `gemm`'s own
+//! parallelism would split single products, too small here to pay for the hand-off.
+//!
 mod backward;
 mod conv;
 pub mod layer;
@@ -42,8 +44,8 @@ use crate::params::check_tensors;
 use crate::spec::ModelSpec;
 use shard::Shard;
 
-/// How many pieces a batch is cut into (one per thread of [`pair_pool`]).
-pub const SHARDS: usize = 2;
+/// How many pieces a batch is cut into.
+pub const SHARDS: usize = 8;
 
 /// One ConvSequence's sizes: input `[cin, h, w]`, conv output `[cout, h, w]`, pooled (and
 /// residual) `[cout, ph, pw]`.
@@ -129,7 +131,7 @@ pub struct HostImpala {
 /// Buffers for forward and backward passes, kept between calls: the activations of the
 /// last forward pass (which [`HostImpala::backward`] reads), its outputs, the threads.
 pub struct ImpalaWork {
-    shards: [Shard; SHARDS],
+    shards: Vec<Shard>,
     logits: Vec<f32>,
     values: Vec<f32>,
     parallel: bool,
@@ -140,7 +142,7 @@ impl ImpalaWork {
     /// arithmetic).
     pub fn new(parallel: bool) -> Self {
         Self {
-            shards: Default::default(),
+            shards: (0..SHARDS).map(|_| Shard::default()).collect(),
             logits: Vec::new(),
             values: Vec::new(),
             parallel,
@@ -159,36 +161,59 @@ impl ImpalaWork {
 }
 
 /// Runs `f` on each shard with its own input, on [`pair_pool`] when `parallel`.
-fn run_shards<I: Send, T: Send>(
-    shards: &mut [Shard; SHARDS],
+fn run_shards<I: Send>(
+    shards: &mut [Shard],
     parallel: bool,
-    [in_a, in_b]: [I; SHARDS],
-    f: impl Fn(&mut Shard, I) -> T + Sync,
-) -> [T; SHARDS] {
-    let [a, b] = shards;
+    inputs: Vec<I>,
+    f: impl Fn(&mut Shard, I) + Sync + Send,
+) {
     match pair_pool().filter(|_| parallel) {
-        Some(pool) => {
-            let (x, y) = pool.install(|| rayon::join(|| f(a, in_a), || f(b, in_b)));
-            [x, y]
-        }
-        None => [f(a, in_a), f(b, in_b)],
+        Some(pool) => pool.install(|| {
+            use rayon::prelude::*;
+            shards
+                .par_iter_mut()
+                .zip(inputs)
+                .with_max_len(1)
+                .for_each(|(shard, input)| f(shard, input));
+        }),
+        None => shards.iter_mut().zip(inputs).for_each(|(s, i)| f(s, i)),
     }
 }
 
-/// The first shard's row count out of `batch` (it takes `ceil(batch / 2)`, the second the
-/// rest).
-fn first_shard_rows(batch: usize) -> usize {
-    batch.div_ceil(SHARDS)
+/// The shards' pieces of a per-sample slice of `batch` samples (`per_row` values each):
+/// `ceil(batch / SHARDS)` samples each, the last ones shorter or empty.
+fn split_rows<T>(mut rest: &[T], batch: usize, per_row: usize) -> Vec<&[T]> {
+    let rows = batch.div_ceil(SHARDS);
+    (0..SHARDS)
+        .map(|_| {
+            let (piece, tail) = rest.split_at((rows * per_row).min(rest.len()));
+            rest = tail;
+            piece
+        })
+        .collect()
 }
 
-/// Two threads for the two shards, kept for the process's lifetime (`None`, and shards run
+/// [`split_rows`] of a mutable slice.
+fn split_rows_mut<T>(mut rest: &mut [T], batch: usize, per_row: usize) -> Vec<&mut [T]> {
+    let rows = batch.div_ceil(SHARDS);
+    (0..SHARDS)
+        .map(|_| {
+            let len = (rows * per_row).min(rest.len());
+            let (piece, tail) = std::mem::take(&mut rest).split_at_mut(len);
+            rest = tail;
+            piece
+        })
+        .collect()
+}
+
+/// Two threads for the shards, kept for the process's lifetime (`None`, and shards run
 /// in turn, if they cannot be started). Persistent and woken per call, not spawned: a new
 /// thread starts on its parent's core (see `learner/src/fused/mod.rs`).
 pub fn pair_pool() -> Option<&'static rayon::ThreadPool> {
     static POOL: std::sync::OnceLock<Option<rayon::ThreadPool>> = std::sync::OnceLock::new();
     POOL.get_or_init(|| {
         rayon::ThreadPoolBuilder::new()
-            .num_threads(SHARDS)
+            .num_threads(2)
             .thread_name(|i| format!("host-impala-{i}"))
             .build()
             .ok()
@@ -222,6 +247,16 @@ impl HostImpala {
             })
             .collect::<Result<_, PolicyError>>()?;
         Ok(Self { geo, layers })
+    }
+
+    /// Bytes of one observation.
+    pub fn obs_len(&self) -> usize {
+        self.geo.obs_len()
+    }
+
+    /// Number of ConvSequences.
+    pub fn stages(&self) -> usize {
+        self.geo.stages.len()
     }
 
     /// Floating-point operations (a multiply-add is 2) of the products in one
@@ -265,17 +300,18 @@ impl HostImpala {
         let actions = self.geo.num_actions;
         work.logits.resize(batch * actions, 0.0);
         work.values.resize(batch, 0.0);
-        let first = first_shard_rows(batch);
-        let (l0, l1) = work.logits.split_at_mut(first * actions);
-        let (v0, v1) = work.values.split_at_mut(first);
-        let (o0, o1) = obs.split_at(first * obs_len);
+        let inputs = split_rows(obs, batch, obs_len)
+            .into_iter()
+            .zip(split_rows_mut(&mut work.logits, batch, actions))
+            .zip(split_rows_mut(&mut work.values, batch, 1))
+            .collect();
         let kernels = self.kernels();
         let (geo, net) = (&self.geo, (&self.layers[..], &kernels[..]));
         run_shards(
             &mut work.shards,
             work.parallel,
-            [(o0, l0, v0), (o1, l1, v1)],
-            |shard, (obs, logits, values)| shard.forward(geo, net, obs, logits, values),
+            inputs,
+            |shard, ((obs, logits), values)| shard.forward(geo, net, obs, logits, values),
         );
         Ok(())
     }
@@ -299,30 +335,32 @@ impl HostImpala {
         );
         assert_eq!(grads.len(), self.layers.len(), "one gradient per layer");
         let kernels = self.kernels();
-        let first = first_shard_rows(batch);
-        let (l0, l1) = d_logits.split_at(first * self.geo.num_actions);
-        let (v0, v1) = d_values.split_at(first);
+        let inputs = split_rows(d_logits, batch, self.geo.num_actions)
+            .into_iter()
+            .zip(split_rows(d_values, batch, 1))
+            .collect();
         let (geo, net) = (&self.geo, (&self.layers[..], &kernels[..]));
         run_shards(
             &mut work.shards,
             work.parallel,
-            [(l0, v0), (l1, v1)],
+            inputs,
             |shard, (dl, dv)| shard.backward(geo, net, dl, dv),
         );
         let convs = kernels.len();
-        let [a, b] = &work.shards;
-        for (j, ((g, ga), gb)) in grads.iter_mut().zip(&a.grads).zip(&b.grads).enumerate() {
-            for ((d, &x), &y) in g.bias.iter_mut().zip(&ga.bias).zip(&gb.bias) {
-                *d = x + y;
-            }
-            if j < convs {
-                g.weight.fill(0.0);
-                for shard in [ga, gb] {
-                    conv::add_weight_grad_in_torch_order(&shard.weight, g.outputs(), &mut g.weight);
+        for (j, g) in grads.iter_mut().enumerate() {
+            g.weight.fill(0.0);
+            g.bias.fill(0.0);
+            for shard in &work.shards {
+                let sg = &shard.grads[j];
+                for (d, &x) in g.bias.iter_mut().zip(&sg.bias) {
+                    *d += x;
                 }
-            } else {
-                for ((d, &x), &y) in g.weight.iter_mut().zip(&ga.weight).zip(&gb.weight) {
-                    *d = x + y;
+                if j < convs {
+                    conv::add_weight_grad_in_torch_order(&sg.weight, g.outputs(), &mut g.weight);
+                } else {
+                    for (d, &x) in g.weight.iter_mut().zip(&sg.weight) {
+                        *d += x;
+                    }
                 }
             }
         }

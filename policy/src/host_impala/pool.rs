@@ -21,19 +21,21 @@ pub(super) fn forward(x: &[f32], (h, w): (usize, usize), out: &mut [f32], argmax
     let c = x.len() / (h * w);
     assert_eq!(out.len(), oh * ow * c, "pool output size");
     assert_eq!(argmax.len(), out.len(), "argmax size");
-    out.fill(f32::NEG_INFINITY);
     for oy in 0..oh {
         for ox in 0..ow {
             let o = (oy * ow + ox) * c;
             let (dst, idx) = (&mut out[o..o + c], &mut argmax[o..o + c]);
-            for y in window(oy, h) {
-                for xx in window(ox, w) {
-                    let pixel = y * w + xx;
-                    for ((d, i), &v) in dst.iter_mut().zip(idx.iter_mut()).zip(&x[pixel * c..]) {
-                        if v > *d {
-                            (*d, *i) = (v, pixel as u32);
-                        }
-                    }
+            let mut pixels = window(oy, h).flat_map(|y| window(ox, w).map(move |xx| y * w + xx));
+            let first = pixels.next().expect("every window holds a pixel");
+            dst.copy_from_slice(&x[first * c..(first + 1) * c]);
+            idx.fill(first as u32);
+            for pixel in pixels {
+                // Selects, not branches: the loop runs along the channels in vector registers.
+                let src = &x[pixel * c..(pixel + 1) * c];
+                for ((d, i), &v) in dst.iter_mut().zip(idx.iter_mut()).zip(src) {
+                    let better = v > *d;
+                    *d = if better { v } else { *d };
+                    *i = if better { pixel as u32 } else { *i };
                 }
             }
         }

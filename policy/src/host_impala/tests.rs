@@ -126,7 +126,7 @@ fn check_against_candle(spec: &ModelSpec, batch: usize, seed: u64) {
 fn matches_candle_on_even_and_odd_sizes() {
     // 10 -> 5 -> 3 -> 2 and 9 -> 5 -> 3 -> 2: even and odd sides at every pool.
     check_against_candle(&spec(10, 9, &[4, 6, 5]), 3, 1);
-    // 7 -> 4 -> 2, 12 -> 6 -> 3; batch 1 leaves the second shard empty.
+    // 7 -> 4 -> 2, 12 -> 6 -> 3; batch 1 leaves all shards but the first empty.
     check_against_candle(&spec(7, 12, &[5, 3]), 1, 2);
     check_against_candle(&spec(7, 12, &[5, 3]), 4, 3);
 }
