@@ -30,12 +30,14 @@ pub(super) fn forward(x: &[f32], (h, w): (usize, usize), out: &mut [f32], argmax
             dst.copy_from_slice(&x[first * c..(first + 1) * c]);
             idx.fill(first as u32);
             for pixel in pixels {
-                // Selects, not branches: the loop runs along the channels in vector registers.
+                // Bit masks, not selects: the build targets baseline x86-64 (SSE2, no blend),
+                // where a select became a branch per lane; masks vectorise along channels.
                 let src = &x[pixel * c..(pixel + 1) * c];
+                let pixel = pixel as u32;
                 for ((d, i), &v) in dst.iter_mut().zip(idx.iter_mut()).zip(src) {
-                    let better = v > *d;
-                    *d = if better { v } else { *d };
-                    *i = if better { pixel as u32 } else { *i };
+                    let mask = 0u32.wrapping_sub(u32::from(v > *d));
+                    *d = f32::from_bits((d.to_bits() & !mask) | (v.to_bits() & mask));
+                    *i = (*i & !mask) | (pixel & mask);
                 }
             }
         }
