@@ -4,7 +4,7 @@
 use crate::dense::Dense;
 
 use super::conv::Kernels;
-use super::shard::{Scratch, Shard, relu_backward, sized, to_chw};
+use super::shard::{Scratch, Shard, relu_backward, sized, transpose};
 use super::{Geometry, conv, layer, pool};
 
 impl Shard {
@@ -59,7 +59,7 @@ impl Shard {
         let last = geo.stages.last().expect("at least one stage");
         let flat_len = last.pooled_len();
         let d_flat = &self.d_flat[i * flat_len..(i + 1) * flat_len];
-        to_chw(d_flat, flat_len / last.cout, sized(grad, flat_len), |v| v);
+        transpose(d_flat, flat_len / last.cout, sized(grad, flat_len), |v| v);
         for (s, shape) in geo.stages.iter().enumerate().rev() {
             let acts = &self.stages[s];
             let len = shape.pooled_len();

@@ -25,9 +25,11 @@
 //! with its own gradient sums, added in shard order at the end: the result does not depend
 //! on which thread ran what, or whether the second ran at all. More pieces than threads, as
 //! on the shared 2-core machine a thread that lost its core for a while stalled a
-//! half-and-half split (two threads were slower than one, load average 5-7). `gemm`'s own
-//! parallelism would split single products, too small here to pay for the hand-off.
-//!
+//! half-and-half split (two threads were then slower than one, load average 4-6). `gemm`'s
+//! own `Parallelism::Rayon(2)` splits single products, too small here to pay for the
+//! hand-off: slower than one thread for every weight gradient measured. Numbers:
+//! docs/BENCHMARKS.md, "The host IMPALA path".
+
 mod backward;
 mod conv;
 pub mod layer;
@@ -47,8 +49,8 @@ use shard::Shard;
 /// How many pieces a batch is cut into.
 pub const SHARDS: usize = 8;
 
-/// One ConvSequence's sizes: input `[cin, h, w]`, conv output `[cout, h, w]`, pooled (and
-/// residual) `[cout, ph, pw]`.
+/// One ConvSequence's sizes: input `[h, w, cin]`, conv output `[h, w, cout]`, pooled (and
+/// residual) `[ph, pw, cout]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct StageShape {
     cin: usize,

@@ -52,12 +52,13 @@ pub(super) struct Shard {
     pub(super) grads: Vec<Dense>,
 }
 
-/// `dst [c, p]` = `f` of each element of `src [p, c]` (a transpose).
-pub(super) fn to_chw(src: &[f32], c: usize, dst: &mut [f32], f: impl Fn(f32) -> f32) {
-    let p = src.len() / c;
-    for (pixel, row) in src.chunks_exact(c).enumerate() {
-        for (ch, &v) in row.iter().enumerate() {
-            dst[ch * p + pixel] = f(v);
+/// `dst [cols, rows]` = `f` of each element of `src [rows, cols]` (a transpose): `[H W, C]`
+/// to candle's `[C, H W]` flattening and back.
+pub(super) fn transpose(src: &[f32], cols: usize, dst: &mut [f32], f: impl Fn(f32) -> f32) {
+    let rows = src.len() / cols;
+    for (r, row) in src.chunks_exact(cols).enumerate() {
+        for (c, &v) in row.iter().enumerate() {
+            dst[c * rows + r] = f(v);
         }
     }
 }
@@ -135,7 +136,7 @@ impl Shard {
             .chunks_exact_mut(last.pooled_len())
             .zip(trunk_out.chunks_exact(last.pooled_len()))
         {
-            to_chw(src, last.cout, dst, |v| v.max(0.0));
+            transpose(src, last.cout, dst, |v| v.max(0.0));
         }
         let [fc, actor, critic] = layer::head(layers);
         let hidden = sized(&mut self.hidden, n * fc.outputs());
