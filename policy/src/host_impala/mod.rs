@@ -292,7 +292,7 @@ impl HostImpala {
     /// `work` (its logits and values, and what a backward pass needs).
     pub fn forward(&self, obs: &[u8], work: &mut ImpalaWork) -> Result<(), PolicyError> {
         let obs_len = self.geo.obs_len();
-        if obs.is_empty() || obs.len() % obs_len != 0 {
+        if obs.is_empty() || !obs.len().is_multiple_of(obs_len) {
             return Err(PolicyError::ObsShape {
                 len: obs.len(),
                 obs_len,
