@@ -128,12 +128,13 @@ impl BcConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Backend {
-    /// `fused` where it applies (the MiniGrid MLPs on the CPU), `candle` elsewhere.
+    /// `fused` where it applies (the CPU), `candle` elsewhere.
     #[default]
     Auto,
     /// candle's tensor graph and autograd: every network, every device.
     Candle,
-    /// `learner::fused`: the MiniGrid MLPs' steps written out on host buffers (CPU only).
+    /// `learner::fused`: the steps written out on host buffers (CPU only): the MiniGrid
+    /// MLPs', and the IMPALA network's through `headstart_policy::host_impala`.
     Fused,
 }
 

@@ -11,7 +11,7 @@ use crate::adam::Adam;
 use crate::bc::{DemoSource, bc_loss};
 use crate::config::{Backend, BcConfig, PpoConfig};
 use crate::error::LearnerError;
-use crate::fused::{FusedMlps, PpoRowStats, PpoRows};
+use crate::fused::{FusedNets, PpoRowStats, PpoRows};
 use crate::gae::{GaeInput, compute_gae};
 use crate::grad::clip_grad_norm;
 use crate::ppo::{Minibatch, explained_variance, normalize_advantages, ppo_loss};
@@ -66,20 +66,23 @@ pub fn seeded_rng(seed: u64, stream: u128) -> Pcg64 {
     Pcg64::new(seed as u128 ^ 0xcafe_f00d_d15e_a5e5, stream)
 }
 
-/// `auto` picks the fused path where it applies (the MiniGrid MLPs on the CPU); `fused`
-/// anywhere else is refused.
+/// `auto` picks the fused path where it applies (the CPU: MiniGrid MLPs and the IMPALA
+/// network); `fused` anywhere else is refused.
 fn resolve_backend(
     asked: Backend,
     spec: &ModelSpec,
     device: &Device,
 ) -> Result<Backend, LearnerError> {
-    let fusable = matches!(spec, ModelSpec::MinigridMlp { .. }) && device.is_cpu();
+    let fusable = matches!(
+        spec,
+        ModelSpec::MinigridMlp { .. } | ModelSpec::Impala { .. }
+    ) && device.is_cpu();
     match (asked, fusable) {
         (Backend::Auto, true) | (Backend::Fused, true) => Ok(Backend::Fused),
         (Backend::Auto, false) | (Backend::Candle, _) => Ok(Backend::Candle),
         (Backend::Fused, false) => Err(LearnerError::Config {
             name: "backend",
-            reason: "fused runs the MiniGrid MLPs on the CPU only (use auto or candle)".into(),
+            reason: "fused runs on the CPU only (use auto or candle)".into(),
         }),
     }
 }
@@ -100,7 +103,7 @@ pub struct Learner {
 
 /// The per-update state of the path a PPO update runs on.
 enum UpdatePath {
-    Fused(Box<FusedMlps>),
+    Fused(FusedNets),
     Candle(CandleBatch),
 }
 
@@ -235,7 +238,7 @@ impl Learner {
         });
 
         let mut path = if self.backend == Backend::Fused {
-            UpdatePath::Fused(Box::new(FusedMlps::load(&self.optims)?))
+            UpdatePath::Fused(FusedNets::load(&self.config.spec, &self.optims)?)
         } else {
             UpdatePath::Candle(self.candle_batch(rollout, &returns)?)
         };
@@ -265,7 +268,7 @@ impl Learner {
                         advantages: adv,
                     })
                     .collect();
-                fused.ppo_minibatches(&rows, &cfg)
+                fused.ppo_minibatches(&rows, &cfg)?
             }
             UpdatePath::Candle(all) => minibatches
                 .into_iter()
@@ -368,7 +371,7 @@ impl Learner {
         steps: usize,
     ) -> Result<f64, LearnerError> {
         let mut fused = if self.backend == Backend::Fused {
-            Some(FusedMlps::load(&self.optims)?)
+            Some(FusedNets::load(&self.config.spec, &self.optims)?)
         } else {
             None
         };
@@ -395,7 +398,7 @@ impl Learner {
     fn one_bc_step(
         &mut self,
         demos: &mut dyn DemoSource,
-        fused: Option<&mut FusedMlps>,
+        fused: Option<&mut FusedNets>,
     ) -> Result<f32, LearnerError> {
         if demos.num_rows() == 0 {
             return Err(LearnerError::Demos(
@@ -420,7 +423,7 @@ impl Learner {
             )));
         }
         if let Some(fused) = fused {
-            let loss = fused.bc_step(&batch.obs, &batch.actions);
+            let loss = fused.bc_step(&batch.obs, &batch.actions)?;
             self.counters.bc_steps += 1;
             return Ok(loss);
         }

@@ -5,7 +5,8 @@ use candle_core::Tensor;
 use headstart_policy::dense::Dense;
 use headstart_policy::host_mlp::{Activations, HostMlp, layer_part};
 
-use crate::adam::{Adam, BETA1, BETA2};
+use super::optim::{self, AdamMoments};
+use crate::adam::Adam;
 use crate::error::LearnerError;
 
 /// The three layers' parameters, gradients and Adam state.
@@ -128,70 +129,21 @@ impl FusedMlp {
     }
 
     /// The L2 norm of all gradients, clipped as [`crate::grad::clip_grad_norm`] clips
-    /// (squares summed in f64 here, a little more exact than candle's f32 sums); scaled
-    /// down to `max_norm` when above.
+    /// ([`optim::clip_grad_norm`]).
     pub(crate) fn clip_grad_norm(&mut self, max_norm: f64) -> f64 {
-        let total: f64 = self
-            .grads
-            .iter()
-            .flat_map(|d| [&d.weight, &d.bias])
-            .flat_map(|g| g.iter())
-            .map(|&x| f64::from(x) * f64::from(x))
-            .sum();
-        let norm = total.sqrt();
-        let coef = max_norm / (norm + 1e-6);
-        if coef < 1.0 {
-            let coef = coef as f32;
-            for g in self
-                .grads
-                .iter_mut()
-                .flat_map(|d| [&mut d.weight, &mut d.bias])
-            {
-                g.iter_mut().for_each(|x| *x *= coef);
-            }
-        }
-        norm
+        optim::clip_grad_norm(&mut self.grads, max_norm)
     }
 
-    /// One Adam step on every parameter, the same f32 arithmetic as [`Adam::step`]
-    /// (candle's scalar ops cast their f64 constants to f32 first, as here).
+    /// One Adam step on every parameter ([`optim::adam_step`]).
     pub(crate) fn adam_step(&mut self) {
-        self.step += 1;
-        let t = self.step as i32;
-        let step_size = (self.lr / (1.0 - BETA1.powi(t))) as f32;
-        let inv_bias2_sqrt = (1.0 / (1.0 - BETA2.powi(t)).sqrt()) as f32;
-        let (b1, one_minus_b1) = (BETA1 as f32, (1.0 - BETA1) as f32);
-        let (b2, one_minus_b2) = (BETA2 as f32, (1.0 - BETA2) as f32);
-        let eps = self.eps as f32;
-        for layer in 0..3 {
-            let tensors = [
-                (
-                    &mut self.net.layers[layer].weight,
-                    &self.grads[layer].weight,
-                    &mut self.first_moment[layer].weight,
-                    &mut self.second_moment[layer].weight,
-                ),
-                (
-                    &mut self.net.layers[layer].bias,
-                    &self.grads[layer].bias,
-                    &mut self.first_moment[layer].bias,
-                    &mut self.second_moment[layer].bias,
-                ),
-            ];
-            for (p, g, m, v) in tensors {
-                for (((p, &g), m), v) in p
-                    .iter_mut()
-                    .zip(g.iter())
-                    .zip(m.iter_mut())
-                    .zip(v.iter_mut())
-                {
-                    *m = *m * b1 + g * one_minus_b1;
-                    *v = *v * b2 + (g * g) * one_minus_b2;
-                    let denom = v.sqrt() * inv_bias2_sqrt + eps;
-                    *p -= (*m / denom) * step_size;
-                }
-            }
-        }
+        let moments = AdamMoments {
+            first: &mut self.first_moment,
+            second: &mut self.second_moment,
+            lr: self.lr,
+            eps: self.eps,
+            step: &mut self.step,
+        };
+        optim::adam_step(&mut self.net.layers, &self.grads, moments);
     }
 }
 

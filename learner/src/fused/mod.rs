@@ -6,21 +6,28 @@
 //! 512-row minibatch allocates, fills and frees its output, which was about a third of a
 //! PPO update (perf), next to the matrix products themselves.
 //!
+//! The Procgen IMPALA network takes the same path ([`impala`]): its forward and backward
+//! are [`headstart_policy::host_impala`]'s, the loss gradients, clipping and Adam the same
+//! code as the MLPs' ([`loss`], [`optim`]); candle's graph took 13-14x longer on the CPU.
+//!
 //! [`crate::Learner`] copies the parameters and Adam moments in at the start of an update
 //! (or a run of BC steps) and back at the end, so everything else (weights bytes,
-//! checkpoints, the candle path for IMPALA and GPUs) sees ordinary candle vars.
+//! checkpoints, the candle path for GPUs) sees ordinary candle vars.
 
+mod impala;
 mod loss;
 mod mlp;
+mod optim;
 
 pub(crate) use loss::{PpoRowStats, PpoRows};
 
-use headstart_policy::ParamGroup;
 use headstart_policy::host_mlp::Activations;
+use headstart_policy::{ModelSpec, ParamGroup};
 
 use crate::adam::Adam;
 use crate::config::PpoConfig;
 use crate::error::LearnerError;
+use impala::FusedImpala;
 use mlp::FusedMlp;
 
 /// Two threads, kept for the process's lifetime, for the actor's and the critic's halves of
@@ -243,5 +250,75 @@ impl FusedMlps {
     }
 }
 
+/// A learner's networks on the fused path.
+pub(crate) enum FusedNets {
+    /// MiniGrid: the separate actor and critic MLPs.
+    Mlps(Box<FusedMlps>),
+    /// Procgen: the IMPALA network, one shared group.
+    Impala(Box<FusedImpala>),
+}
+
+impl FusedNets {
+    /// Copies the parameters and moments of `spec`'s groups out of their optimisers.
+    pub(crate) fn load(
+        spec: &ModelSpec,
+        optims: &[(ParamGroup, Adam)],
+    ) -> Result<Self, LearnerError> {
+        match spec {
+            ModelSpec::MinigridMlp { .. } => Ok(Self::Mlps(Box::new(FusedMlps::load(optims)?))),
+            ModelSpec::Impala { .. } => {
+                let adam = optims
+                    .iter()
+                    .find(|(g, _)| *g == ParamGroup::Shared)
+                    .map(|(_, adam)| adam)
+                    .ok_or_else(|| LearnerError::config("model", "no Shared optimiser group"))?;
+                Ok(Self::Impala(Box::new(FusedImpala::load(spec, adam)?)))
+            }
+        }
+    }
+
+    /// Writes the groups back into their vars and optimisers.
+    pub(crate) fn store(&self, optims: &mut [(ParamGroup, Adam)]) -> Result<(), LearnerError> {
+        match self {
+            Self::Mlps(mlps) => mlps.store(optims),
+            Self::Impala(net) => optims
+                .iter_mut()
+                .filter(|(g, _)| *g == ParamGroup::Shared)
+                .try_for_each(|(_, adam)| net.store(adam)),
+        }
+    }
+
+    /// PPO minibatch steps in order; per minibatch its loss terms and the pre-clipping grad
+    /// norms per group in `spec.groups()` order (IMPALA: the shared group's, then 0, as the
+    /// candle path reports one group).
+    pub(crate) fn ppo_minibatches(
+        &mut self,
+        minibatches: &[PpoRows],
+        cfg: &PpoConfig,
+    ) -> Result<Vec<(PpoRowStats, [f64; 2])>, LearnerError> {
+        match self {
+            Self::Mlps(mlps) => Ok(mlps.ppo_minibatches(minibatches, cfg)),
+            Self::Impala(net) => minibatches
+                .iter()
+                .map(|rows| {
+                    let (terms, norm) = net.ppo_minibatch(rows, cfg)?;
+                    Ok((terms, [norm, 0.0]))
+                })
+                .collect(),
+        }
+    }
+
+    /// One behaviour-cloning step (the actor, or the shared IMPALA network); the loss
+    /// before the step.
+    pub(crate) fn bc_step(&mut self, obs: &[u8], actions: &[u8]) -> Result<f32, LearnerError> {
+        match self {
+            Self::Mlps(mlps) => Ok(mlps.bc_step(obs, actions)),
+            Self::Impala(net) => net.bc_step(obs, actions),
+        }
+    }
+}
+
+#[cfg(test)]
+mod impala_tests;
 #[cfg(test)]
 mod tests;
