@@ -45,4 +45,16 @@ pub enum PolicyError {
     /// One acting step got a different number of slot generators than observations.
     #[error("{rows} observations but {generators} slot generators")]
     SlotCount { rows: usize, generators: usize },
+    /// A device name other than `cpu`, `cuda` or `cuda:N`.
+    #[error("unknown device `{0}` (expected cpu, cuda or cuda:N)")]
+    DeviceName(String),
+    /// A CUDA device was asked of a build without the `cuda` feature.
+    #[error(
+        "CUDA device {ordinal} asked for, but this headstart was built without CUDA \
+         (build with `--features cuda`, see README)"
+    )]
+    CudaNotBuilt { ordinal: usize },
+    /// The CUDA driver or the GPU could not be opened.
+    #[error("CUDA device {ordinal} is not available: {reason}")]
+    CudaUnavailable { ordinal: usize, reason: String },
 }

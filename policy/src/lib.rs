@@ -12,6 +12,7 @@
 //!   [`slot_rng`] gives each global env slot its own generator.
 
 pub mod dense;
+pub mod device;
 pub mod error;
 pub mod host_mlp;
 pub mod im2col;
@@ -26,6 +27,7 @@ pub mod spec;
 pub mod tanh;
 pub mod weights;
 
+pub use device::{default_device, device_from_name, device_name};
 pub use error::PolicyError;
 pub use network::{Act, Network, NetworkOutput};
 pub use params::Params;
@@ -33,16 +35,3 @@ pub use sampling::{ActionSample, greedy_actions, sample_actions};
 pub use slot_rng::{eval_slot_rng, slot_rng};
 pub use spec::{Init, ModelSpec, ParamGroup, ParamSpec};
 pub use weights::{LoadedWeights, WEIGHTS_FORMAT_VERSION, decode_weights, encode_weights};
-
-/// The device tensors live on: CPU by default; the first CUDA GPU when built with the `cuda`
-/// feature and one is present.
-pub fn default_device() -> Result<candle_core::Device, PolicyError> {
-    #[cfg(feature = "cuda")]
-    {
-        Ok(candle_core::Device::cuda_if_available(0)?)
-    }
-    #[cfg(not(feature = "cuda"))]
-    {
-        Ok(candle_core::Device::Cpu)
-    }
-}

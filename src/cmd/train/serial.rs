@@ -201,6 +201,7 @@ fn drive<E: VecEnv>(
     std::fs::create_dir_all(run_dir.join("checkpoints"))
         .with_context(|| format!("creating {}", run_dir.join("checkpoints").display()))?;
     let device = headstart_policy::default_device()?;
+    tracing::info!(device = %headstart_policy::device_name(&device), "training device");
     let mut run = if args.resume {
         let bytes = std::fs::read(&checkpoint).map_err(|e| {
             bad_input(format!(
