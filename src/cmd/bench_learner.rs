@@ -8,7 +8,6 @@
 use std::time::Instant;
 
 use anyhow::Context;
-use candle_core::Device;
 use clap::Args;
 use headstart_learner::{
     Backend, BcConfig, DemoRows, Learner, LearnerConfig, PpoConfig, Rollout, seeded_rng,
@@ -40,6 +39,9 @@ pub struct LearnerBenchArgs {
     /// learner's fused CPU path (to compare the two).
     #[arg(long)]
     pub candle_path: bool,
+    /// Device: cpu, cuda or cuda:N (a CUDA device needs a `--features cuda` build).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
 }
 
 /// Milliseconds per iteration: median, min, max.
@@ -116,7 +118,7 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
     if args.impala_iters > 0 && args.impala_batch == 0 {
         return Err(bad_input("--impala-batch must be at least 1"));
     }
-    let device = Device::Cpu;
+    let device = headstart_policy::device_from_name(&args.device)?;
     let mut rng = seeded_rng(0, 77);
     let config = LearnerConfig {
         spec: ModelSpec::minigrid(),
@@ -158,6 +160,7 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
             let out = net.forward(&x)?;
             let loss = (out.logits.sum_all()? + out.values.sum_all()?)?;
             let grads = loss.backward()?;
+            device.synchronize()?; // CUDA kernels run asynchronously
             grads
                 .get(params.entries()[0].1.as_tensor())
                 .context("no gradient")?;
@@ -171,9 +174,9 @@ pub fn bench(args: LearnerBenchArgs) -> anyhow::Result<()> {
     let out = serde_json::json!({
         "bench": "learner",
         "framework": "candle",
-        "device": "cpu",
+        "device": headstart_policy::device_name(&device),
         // MiniGrid PPO and BC: the fused CPU path (learner/src/fused) or candle's graph.
-        "minigrid_path": if args.candle_path { "candle" } else { "fused" },
+        "minigrid_path": learner.backend().as_str(),
         "rayon_threads": std::env::var("RAYON_NUM_THREADS").ok(),
         "ppo_update_2048x4x4": summary(ppo),
         "bc_step_256": summary(bc),
