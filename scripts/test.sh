@@ -11,6 +11,15 @@ cargo fmt --all -- --check
 python3 scripts/check-refs.py --self-test; python3 scripts/check-refs.py
 cargo build --workspace --all-targets --locked
 
+# The `cuda` feature compiles here without a GPU (scripts/setup-cuda.sh: CUDA 13.0 from
+# pinned PyPI wheels, a link-time driver stub), but a cold check costs ~31 min on the 2-core
+# machine, ~15 of them nvcc building candle's kernels, which nothing else shares: over the
+# test command's time budget, so it runs only when asked (docs/BENCHMARKS.md, "CUDA build").
+if [ "${HEADSTART_CUDA_CHECK:-0}" = 1 ]; then
+  scripts/setup-cuda.sh
+  (. .venv-cuda/cuda-env.sh && cargo check --workspace --locked --features cuda)
+fi
+
 # The Kubernetes manifests (deploy/k8s), rendered and schema-checked; no cluster needed.
 HEADSTART_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/headstart" scripts/k8s-validate.sh
 

@@ -320,8 +320,10 @@ impl DemoStore {
         metrics::gauge!("headstart_demo_episodes").set(stats.episodes as f64);
         metrics::gauge!("headstart_demo_rows").set(stats.rows as f64);
         metrics::gauge!("headstart_visit_counts_distinct").set(stats.distinct_observations as f64);
-        metrics::gauge!("headstart_demo_obs_bytes", "form" => "raw").set(stats.obs_bytes_raw as f64);
-        metrics::gauge!("headstart_demo_obs_bytes", "form" => "lz4").set(stats.obs_bytes_lz4 as f64);
+        metrics::gauge!("headstart_demo_obs_bytes", "form" => "raw")
+            .set(stats.obs_bytes_raw as f64);
+        metrics::gauge!("headstart_demo_obs_bytes", "form" => "lz4")
+            .set(stats.obs_bytes_lz4 as f64);
     }
 
     /// Runs `f` with the validator (rollout checks share the schema).

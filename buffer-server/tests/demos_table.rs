@@ -316,7 +316,9 @@ fn varied_episodes() -> Vec<headstart_proto::v1::Episode> {
     (0..40u64)
         .map(|i| {
             let steps = 1 + (i * 7 % 11) as usize;
-            let obs: Vec<u8> = (0..steps).map(|t| ((i as usize * 3 + t) % 13) as u8).collect();
+            let obs: Vec<u8> = (0..steps)
+                .map(|t| ((i as usize * 3 + t) % 13) as u8)
+                .collect();
             episode(i % 9, &obs, (i % 4) as f32 * 0.25)
         })
         .collect()
@@ -345,10 +347,19 @@ fn observations_past_the_memory_budget_are_held_compressed_and_read_back_exactly
         same_exports(&raw, &lz4);
         cut_seen |= raw.episodes().any(|(_, s)| s.kept_rows < s.profile.steps);
     }
-    assert!(cut_seen, "no episode was ever truncated: the test misses the cut export");
+    assert!(
+        cut_seen,
+        "no episode was ever truncated: the test misses the cut export"
+    );
     let (raw_stats, lz4_stats) = (raw.stats(), lz4.stats());
-    assert!(raw_stats.obs_bytes_raw > 0 && raw_stats.obs_bytes_lz4 == 0, "{raw_stats:?}");
-    assert!(lz4_stats.obs_bytes_raw == 0 && lz4_stats.obs_bytes_lz4 > 0, "{lz4_stats:?}");
+    assert!(
+        raw_stats.obs_bytes_raw > 0 && raw_stats.obs_bytes_lz4 == 0,
+        "{raw_stats:?}"
+    );
+    assert!(
+        lz4_stats.obs_bytes_raw == 0 && lz4_stats.obs_bytes_lz4 > 0,
+        "{lz4_stats:?}"
+    );
     // Compression changes nothing a reader sees: rows held, samples, exports (truncated
     // episodes included, checked after every insertion), scores.
     assert_eq!(held(&raw), held(&lz4));
@@ -360,7 +371,11 @@ fn observations_past_the_memory_budget_are_held_compressed_and_read_back_exactly
         .episodes()
         .map(|(id, s)| (id, s.whole(), s.pinned, s.replica, s.kept_rows))
         .collect();
-    let counts: Vec<_> = lz4.counts().entries().map(|(k, c)| (k.to_vec(), c)).collect();
+    let counts: Vec<_> = lz4
+        .counts()
+        .entries()
+        .map(|(k, c)| (k.to_vec(), c))
+        .collect();
     let restored = DemoTable::restore(config(0), counts, stored, lz4.next_id(), lz4.batches());
     restored.check_invariants().unwrap();
     let mut restored = restored;
@@ -390,6 +405,9 @@ fn without_s_local_and_s_global_no_observation_is_counted() {
     assert!(uncounted.counts().is_empty());
     // Buffer_1ep keeps by return and length: the same episodes either way.
     assert_eq!(held(&counted), held(&uncounted));
-    assert_eq!(counted.sample(32, 1).unwrap(), uncounted.sample(32, 1).unwrap());
+    assert_eq!(
+        counted.sample(32, 1).unwrap(),
+        uncounted.sample(32, 1).unwrap()
+    );
     uncounted.check_invariants().unwrap();
 }

@@ -45,7 +45,9 @@ pub fn buffer1ep(args: &BufferBenchArgs) -> anyhow::Result<()> {
     let (mut frames, mut inserted, mut insert_s) = (0u64, 0u64, Vec::new());
     let _bar = progress::start("bench buffer: buffer1ep", args.frames, "frames");
     while frames < args.frames {
-        let actions: Vec<u8> = (0..envs).map(|_| rng.random_range(0..env.num_actions() as u8)).collect();
+        let actions: Vec<u8> = (0..envs)
+            .map(|_| rng.random_range(0..env.num_actions() as u8))
+            .collect();
         let observations = env.observations().to_vec();
         let levels = env.level_seeds().to_vec();
         env.step(&actions)?;
@@ -87,11 +89,23 @@ pub fn buffer1ep(args: &BufferBenchArgs) -> anyhow::Result<()> {
     }
     let sample_ms = start.elapsed().as_secs_f64() * 1e3 / args.bc_batches.max(1) as f64;
     insert_s.sort_by(f64::total_cmp);
-    let insert_ms = |q| if insert_s.is_empty() { 0.0 } else { percentile(&insert_s, q) * 1e3 };
+    let insert_ms = |q| {
+        if insert_s.is_empty() {
+            0.0
+        } else {
+            percentile(&insert_s, q) * 1e3
+        }
+    };
     let stats = table.stats();
     let held = stats.obs_bytes_raw + stats.obs_bytes_lz4;
     let raw_equivalent = stats.rows * OBS_BYTES as u64;
-    let per_row = |bytes: f64| if stats.rows == 0 { 0.0 } else { bytes / stats.rows as f64 };
+    let per_row = |bytes: f64| {
+        if stats.rows == 0 {
+            0.0
+        } else {
+            bytes / stats.rows as f64
+        }
+    };
     println!(
         "{}",
         json!({

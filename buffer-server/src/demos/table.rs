@@ -246,7 +246,13 @@ impl DemoTable {
     /// Adds an episode (score not yet computed) and indexes its observations. They are
     /// held as received while the table's uncompressed observations stay within
     /// `demos.obs_memory_budget_mb`, and compressed beyond it.
-    fn store(&mut self, mut episode: Episode, profile: ObsProfile, pinned: bool, replica: bool) -> u64 {
+    fn store(
+        &mut self,
+        mut episode: Episode,
+        profile: ObsProfile,
+        pinned: bool,
+        replica: bool,
+    ) -> u64 {
         let observations = std::mem::take(&mut episode.observations);
         let obs_len = observations.len() / profile.steps;
         let budget = self.config.obs_memory_budget_mb.saturating_mul(1 << 20);

@@ -21,6 +21,7 @@ mod optim;
 
 pub(crate) use loss::{PpoRowStats, PpoRows};
 
+use headstart_policy::host_impala::pair_pool;
 use headstart_policy::host_mlp::Activations;
 use headstart_policy::{ModelSpec, ParamGroup};
 
@@ -29,25 +30,6 @@ use crate::config::PpoConfig;
 use crate::error::LearnerError;
 use impala::FusedImpala;
 use mlp::FusedMlp;
-
-/// Two threads, kept for the process's lifetime, for the actor's and the critic's halves of
-/// an update (`None`, and the halves run one after the other, if they cannot be started).
-///
-/// Persistent and woken per update, not spawned per update: a new thread starts on its
-/// parent's core and preempts it, and on the 2-core machine the scheduler then took up to
-/// ~3 ms to move one of the two to the idle core (`perf sched timehist`), every update.
-fn pair_pool() -> Option<&'static rayon::ThreadPool> {
-    static POOL: std::sync::OnceLock<Option<rayon::ThreadPool>> = std::sync::OnceLock::new();
-    POOL.get_or_init(|| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(2)
-            .thread_name(|i| format!("fused-{i}"))
-            .build()
-            .map_err(|error| tracing::warn!(%error, "no threads for the fused update; running its halves in turn"))
-            .ok()
-    })
-    .as_ref()
-}
 
 /// One of the two networks with the buffers its half of a minibatch needs.
 struct Side {
@@ -165,7 +147,8 @@ impl FusedMlps {
 
     /// PPO minibatch steps in order, per minibatch: forward, loss gradients and backward
     /// of each network, then per network: clip the gradient norm to `max_grad_norm` and
-    /// take one Adam step. The two networks' sequences run side by side on [`pair_pool`].
+    /// take one Adam step. The two networks' sequences run side by side on the process's pair
+    /// of threads ([`pair_pool`]).
     /// Returns per minibatch its loss terms and the two pre-clipping grad norms (actor,
     /// critic).
     pub(crate) fn ppo_minibatches(

@@ -208,16 +208,23 @@ fn split_rows_mut<T>(mut rest: &mut [T], batch: usize, per_row: usize) -> Vec<&m
         .collect()
 }
 
-/// Two threads for the shards, kept for the process's lifetime (`None`, and shards run
-/// in turn, if they cannot be started). Persistent and woken per call, not spawned: a new
-/// thread starts on its parent's core (see `learner/src/fused/mod.rs`).
+/// The process's two worker threads, kept for its lifetime (`None`, and work meant for
+/// them runs in turn, if they cannot be started): the host IMPALA path's shards, the dense
+/// layers' halves, and the fused MLP update's actor and critic halves (`headstart-learner`).
+///
+/// Persistent and woken per call, not spawned per call: a new thread starts on its
+/// parent's core and preempts it, and on the 2-core machine the scheduler then took up to
+/// ~3 ms to move one of the two to the idle core (`perf sched timehist`), every update.
 pub fn pair_pool() -> Option<&'static rayon::ThreadPool> {
     static POOL: std::sync::OnceLock<Option<rayon::ThreadPool>> = std::sync::OnceLock::new();
     POOL.get_or_init(|| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(2)
-            .thread_name(|i| format!("host-impala-{i}"))
+            .thread_name(|i| format!("pair-{i}"))
             .build()
+            .map_err(
+                |error| tracing::warn!(%error, "no worker threads; running their work in turn"),
+            )
             .ok()
     })
     .as_ref()

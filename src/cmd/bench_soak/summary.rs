@@ -116,7 +116,16 @@ mod tests {
     fn a_transient_peak_that_is_handed_back_is_not_growth() {
         // Freed snapshot buffers held by the allocator for a while, then returned.
         let peak: Vec<(f64, u64)> = (0..60)
-            .map(|t| (t as f64, if (30..40).contains(&t) { 90_000 } else { 50_000 }))
+            .map(|t| {
+                (
+                    t as f64,
+                    if (30..40).contains(&t) {
+                        90_000
+                    } else {
+                        50_000
+                    },
+                )
+            })
             .collect();
         let v = rss_verdict(&peak, RULE);
         assert_eq!(v["verdict"], "bounded");

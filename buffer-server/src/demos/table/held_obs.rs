@@ -49,9 +49,8 @@ impl HeldObs {
             Self::Lz4(rows) => {
                 let start = out.len();
                 out.resize(start + obs_len, 0);
-                let written =
-                    lz4_flex::block::decompress_into(rows.row(step), &mut out[start..])
-                        .expect("a row this table compressed decompresses");
+                let written = lz4_flex::block::decompress_into(rows.row(step), &mut out[start..])
+                    .expect("a row this table compressed decompresses");
                 assert_eq!(written, obs_len, "a compressed row holds one observation");
             }
         }
@@ -110,7 +109,11 @@ mod tests {
         let mut observations = Vec::new();
         for row in 0..5 {
             for i in 0..obs_len {
-                let byte = if row == 4 || i % 97 == 0 { noise() } else { (i / 512) as u8 };
+                let byte = if row == 4 || i % 97 == 0 {
+                    noise()
+                } else {
+                    (i / 512) as u8
+                };
                 observations.push(byte);
             }
         }
@@ -124,7 +127,10 @@ mod tests {
             assert_eq!(a, b);
             assert_eq!(&b[1..], &observations[step * obs_len..(step + 1) * obs_len]);
         }
-        assert_eq!(lz4.first_rows(5, obs_len), Bytes::from(observations.clone()));
+        assert_eq!(
+            lz4.first_rows(5, obs_len),
+            Bytes::from(observations.clone())
+        );
         assert_eq!(lz4.first_rows(2, obs_len), raw.first_rows(2, obs_len));
     }
 }
