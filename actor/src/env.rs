@@ -13,6 +13,14 @@ use crate::slots::EnvInfo;
 /// A vector env the actor can move onto a blocking thread.
 pub type BoxedEnv = Box<dyn VecEnv + Send>;
 
+/// The seed of libenv's level stream for the handle whose first global slot is
+/// `first_slot`: distinct per slot, and at most `i32::MAX`, the largest libenv takes (its
+/// option is a C int). The top bit is cleared: a seed that kept it was refused, so no run
+/// that worked before sees another seed.
+fn procgen_rand_seed(seed: u64, first_slot: u32) -> u32 {
+    ((seed as u32) ^ first_slot.wrapping_mul(0x9e37_79b9)) & 0x7fff_ffff
+}
+
 /// The env of `config` (not yet reset) and what the wire messages say about it.
 pub fn build_env(config: &ActorConfig) -> Result<(BoxedEnv, EnvInfo), ActorError> {
     let levels = config.levels();
@@ -28,7 +36,7 @@ pub fn build_env(config: &ActorConfig) -> Result<(BoxedEnv, EnvInfo), ActorError
         options.num_levels = u32::try_from(levels.count)
             .map_err(|_| ActorError::Config(format!("{} levels is past u32", levels.count)))?;
         // Procgen draws levels inside libenv: one stream per handle, seeded per actor.
-        options.rand_seed = (config.seed as u32) ^ first_slot.wrapping_mul(0x9e37_79b9);
+        options.rand_seed = procgen_rand_seed(config.seed, first_slot);
         let env = ProcgenVecEnv::new(options)?;
         let info = EnvInfo {
             env_id: format!("procgen:{}", game.name()),
@@ -84,4 +92,26 @@ pub fn build_level_env(config: &ActorConfig, level: u64) -> Result<BoxedEnv, Act
 
 fn shape(dims: &[usize]) -> Vec<u32> {
     dims.iter().map(|&d| d as u32).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::procgen_rand_seed;
+
+    #[test]
+    fn procgen_level_stream_seeds_fit_libenv_and_differ_per_slot() {
+        let mut seen = std::collections::HashSet::new();
+        for first_slot in 0..4096 {
+            let seed = procgen_rand_seed(7, first_slot);
+            assert!(seed <= i32::MAX as u32, "slot {first_slot}: {seed}");
+            assert!(seen.insert(seed), "slot {first_slot} repeats a seed");
+        }
+        // Seeds libenv took before the mask (top bit clear) are unchanged.
+        for first_slot in 0..4096u32 {
+            let unmasked = 7 ^ first_slot.wrapping_mul(0x9e37_79b9);
+            if unmasked <= i32::MAX as u32 {
+                assert_eq!(procgen_rand_seed(7, first_slot), unmasked);
+            }
+        }
+    }
 }
