@@ -639,13 +639,16 @@ async fn rollouts(
     // outbox from its oldest message; the server drops a resent message it has counted.
     let mut next_shm = 0;
     // Sync mode: the last rollout again, unless it is still to be delivered (a restarted
-    // server lost its rollout queue and waits for it; a live one drops the copy).
+    // server lost its rollout queue and waits for it; a live one drops the copy). Over shm
+    // always, even behind undelivered outbox messages: the server's uplink ledger is durable
+    // but its rollout queue is not, so a chunk the killed server had applied (and counted)
+    // but not handed out is skipped by the outbox replay, and the learner, waiting for that
+    // version's whole batch, would wait forever.
     if limits.mode == SyncMode::Sync
         && let Some((episodes, chunk)) = state.last_rollout.clone()
     {
         match state.outbox.as_mut() {
-            Some(outbox) if outbox.is_empty() => outbox.push_resend(episodes, chunk),
-            Some(_) => {}
+            Some(outbox) => outbox.push_resend(episodes, chunk),
             None if state.pending.chunk.is_none() => {
                 state.pending = Pending {
                     episodes,
