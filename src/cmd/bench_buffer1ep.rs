@@ -48,16 +48,17 @@ pub fn buffer1ep(args: &BufferBenchArgs) -> anyhow::Result<()> {
         let actions: Vec<u8> = (0..envs)
             .map(|_| rng.random_range(0..env.num_actions() as u8))
             .collect();
-        let observations = env.observations().to_vec();
+        // Each slot's frame before its action, taken before the step overwrites it.
+        for (slot, (obs, acts, _)) in running.iter_mut().enumerate() {
+            obs.extend_from_slice(&env.observations()[slot * OBS_BYTES..(slot + 1) * OBS_BYTES]);
+            acts.push(actions[slot]);
+        }
         let levels = env.level_seeds().to_vec();
         env.step(&actions)?;
         frames += envs as u64;
         let mut finished = Vec::new();
         for slot in 0..envs {
-            let (obs, acts, rewards) = &mut running[slot];
-            obs.extend_from_slice(&observations[slot * OBS_BYTES..(slot + 1) * OBS_BYTES]);
-            acts.push(actions[slot]);
-            rewards.push(env.rewards()[slot]);
+            running[slot].2.push(env.rewards()[slot]);
             if env.terminated()[slot] || env.truncated()[slot] {
                 let (obs, acts, rewards) = std::mem::take(&mut running[slot]);
                 finished.push(Episode {
@@ -78,8 +79,8 @@ pub fn buffer1ep(args: &BufferBenchArgs) -> anyhow::Result<()> {
             let start = Instant::now();
             table.insert(finished, Origin::Online);
             insert_s.push(start.elapsed().as_secs_f64());
+            progress::set(frames, format!("{} levels held", table.stats().episodes));
         }
-        progress::set(frames, format!("{} levels held", table.stats().episodes));
     }
     let rss_end_kb = resident_kb(std::process::id()).unwrap_or(0);
     table.check_invariants().map_err(|e| anyhow::anyhow!(e))?;
