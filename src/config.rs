@@ -406,9 +406,31 @@ impl RunConfig {
         if actors.eval_episodes > 0 && env.test_levels.is_none() {
             return Err("actors.eval_episodes needs env.test_levels".into());
         }
+        // An update's rollout batch travels as one message (actor to server, server to
+        // learner); a batch over the transports' limit could never be delivered.
+        let obs_bytes = if env.task.starts_with("procgen:") {
+            headstart_envs::procgen::OBS_BYTES
+        } else {
+            7 * 7 * 3 // MiniGrid: the agent's 7x7 view, 3 codes a cell
+        };
+        let batch_bytes = learner.steps_per_update * (obs_bytes + ROLLOUT_STEP_BYTES);
+        if batch_bytes > headstart_proto::MAX_MESSAGE_BYTES {
+            return Err(format!(
+                "learner.steps_per_update {}: a batch of {} MB exceeds the {} MB a message \
+                 may carry; use at most {} steps an update",
+                learner.steps_per_update,
+                batch_bytes >> 20,
+                headstart_proto::MAX_MESSAGE_BYTES >> 20,
+                headstart_proto::MAX_MESSAGE_BYTES / (obs_bytes + ROLLOUT_STEP_BYTES)
+            ));
+        }
         Ok(())
     }
 }
+
+/// Bytes a rollout step carries beside its observation, rounded up for the encoding:
+/// action, log-prob, value, reward, done, truncated, truncation value, level seed.
+const ROLLOUT_STEP_BYTES: usize = 64;
 
 #[cfg(test)]
 mod tests {
@@ -494,6 +516,18 @@ mod tests {
         assert!(RunConfig::parse(&overlap).unwrap_err().contains("overlap"));
         let split = format!("{MINIMAL}\n[actors]\ncount = 3\n");
         assert!(RunConfig::parse(&split).unwrap_err().contains("multiple"));
+        // The paper's Procgen update (16,384 frames of 64x64x3, ~200 MB) fits in one
+        // message; four times as many frames would never be delivered.
+        let procgen = MINIMAL
+            .replace("\"O1Dlhb\"", "\"procgen:ninja\"")
+            .replace("count = 10000", "count = 200")
+            .replace("2048", "16384")
+            .replace("\"minigrid\"", "\"procgen\"");
+        RunConfig::parse(&procgen).unwrap();
+        let huge = procgen.replace("16384", "65536");
+        let error = RunConfig::parse(&huge).unwrap_err();
+        assert!(error.contains("learner.steps_per_update 65536"), "{error}");
+        assert!(error.contains("at most 21732 steps"), "{error}");
     }
 
     mod mutate {

@@ -149,9 +149,16 @@ impl Outbox {
     }
 
     fn lost(&self, error: TransportError) -> ActorError {
-        ActorError::Connect {
-            address: self.address(),
-            message: error.to_string(),
+        match error {
+            // Sending it again can never fit: stop with the reason instead of retrying.
+            TransportError::MessageTooLarge { .. } => ActorError::Rejected {
+                call: "the shm uplink",
+                status: tonic::Status::resource_exhausted(error.to_string()),
+            },
+            error => ActorError::Connect {
+                address: self.address(),
+                message: error.to_string(),
+            },
         }
     }
 

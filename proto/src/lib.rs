@@ -19,6 +19,9 @@ pub mod v1 {
 /// The encoded `FileDescriptorSet` of the schema, for gRPC reflection.
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("headstart_descriptor");
 
-/// Decode limit used on both ends of every gRPC connection (tonic's default is 4 MiB; a
-/// Procgen episode of 1000 frames is ~12 MB and a 4 MiB transport frame has overhead).
-pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
+/// Decode limit used on both ends of every gRPC connection (tonic's default is 4 MiB). One
+/// rollout travels as one message, actor to server and, batched, server to learner: the
+/// paper's Procgen update of 16,384 frames of 64x64x3 is ~200 MB (plus ~28 bytes a step of
+/// other columns), so the limit is 256 MiB; a run config whose batch would not fit is
+/// refused (`learner.steps_per_update`). The shm uplink has the same limit.
+pub const MAX_MESSAGE_BYTES: usize = 256 << 20;

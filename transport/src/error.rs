@@ -39,8 +39,10 @@ impl TransportError {
     }
 }
 
-/// The largest message either transport carries (a Procgen episode is ~12 MB).
-pub const MAX_MESSAGE_BYTES: usize = 48 << 20;
+/// The largest message either transport carries: `headstart_proto::MAX_MESSAGE_BYTES`, the
+/// gRPC limit (a paper-scale Procgen rollout, 16,384 frames of 64x64x3, is ~200 MB in one
+/// message). Reassembly never allocates more than this for one message.
+pub const MAX_MESSAGE_BYTES: usize = 256 << 20;
 
 /// Publisher names travel in fixed-size headers.
 pub(crate) const MAX_PUBLISHER_NAME: usize = 48;
