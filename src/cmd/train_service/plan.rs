@@ -9,8 +9,8 @@ use headstart_buffer_server::config::{DemosConfig, ServerConfig};
 use crate::config::RunConfig;
 
 /// The buffer server's config of a run: its demos table (`[demos]`, or the paper's RAPID
-/// defaults for a concurrent run without one; the server's defaults when no BC reads a
-/// table), seeded by the run seed, and the rollout hand-over mode of the actors.
+/// defaults for a concurrent run without one; a table that keeps nothing when no BC reads
+/// one), seeded by the run seed, and the rollout hand-over mode of the actors.
 pub fn server_config(config: &RunConfig) -> ServerConfig {
     let mut server = ServerConfig::default();
     if let Some(demos) = config.table() {
@@ -27,6 +27,14 @@ pub fn server_config(config: &RunConfig) -> ServerConfig {
             obs_memory_budget_mb: demos.obs_memory_budget_mb,
             ..DemosConfig::default()
         };
+    } else {
+        // No BC reads the table (PPO only): keep no episodes and count no observations. The
+        // server's RAPID defaults would hold 10,000 rows nobody samples and count every
+        // distinct observation, and on Procgen nearly every 12 KB frame is new: 1.4 GB of
+        // server memory after one 16,384-frame update, growing with every update.
+        server.demos.capacity = 1;
+        server.demos.w1 = 0.0;
+        server.demos.w2 = 0.0;
     }
     server.rollouts.mode = config.actors.mode;
     server

@@ -229,3 +229,20 @@ fn every_shipped_config_reaches_every_role_unchanged() {
         }
     }
 }
+
+/// A run whose BC reads no table (PPO only) gets a server table that keeps no episode and
+/// counts no observation; a run with BC gets its own table's settings.
+#[test]
+fn a_ppo_only_run_keeps_no_table() {
+    for (path, config) in shipped_configs() {
+        let demos = server_config(&config).demos;
+        match config.table() {
+            None => assert!(
+                demos.capacity == 1 && demos.w1 == 0.0 && demos.w2 == 0.0,
+                "{}",
+                path.display()
+            ),
+            Some(table) => assert_eq!(demos.capacity, table.capacity, "{}", path.display()),
+        }
+    }
+}
