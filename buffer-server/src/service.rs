@@ -446,9 +446,14 @@ impl BufferServer for BufferService {
             let actors = self.shared.actors.lock().expect("actors lock");
             (actors.alive(timeout, Instant::now()), actors.frames())
         };
-        let (return_mean100, episodes_in_window, episodes_total) = {
+        let (return_mean100, success_rate100, episodes_in_window, episodes_total) = {
             let recent = self.shared.online_returns.lock().expect("returns lock");
-            (recent.mean_return(), recent.len() as u64, recent.total)
+            (
+                recent.mean_return(),
+                recent.success_rate(),
+                recent.len() as u64,
+                recent.total,
+            )
         };
         Ok(Response::new(StatsReply {
             demo_episodes: demos.episodes,
@@ -462,6 +467,7 @@ impl BufferServer for BufferService {
             frames,
             actors_alive: alive,
             return_mean100,
+            success_rate100,
             episodes_in_window,
             episodes_total,
             distinct_observations: demos.distinct_observations,

@@ -15,6 +15,44 @@ pub fn push_episode(window: &mut ReturnWindow, episode: &EpisodeRecord) {
     window.push(episode.episode_return, episode.success);
 }
 
+/// The training levels solved at least once so far (`levels_solved`): the paper's count of
+/// levels "with a non-zero return" in 25M frames (Procgen: 150 of Ninja's 200 with PPO, 192
+/// with Buffer_1ep). A level counts once a training step on it earned a positive reward:
+/// every reward of MiniGrid, Ninja and Climber is non-negative, so that is an episode with a
+/// positive return, and it reads the same from an actor's rollout chunks (the learner role)
+/// as from finished episodes (`train --serial`). Kept in checkpoints: a resumed run goes on
+/// counting.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SolvedLevels {
+    levels: std::collections::BTreeSet<u64>,
+}
+
+impl SolvedLevels {
+    /// Steps as a rollout chunk carries them: the level each step was on, its reward.
+    pub fn observe_steps(&mut self, level_seeds: &[u64], rewards: &[f32]) {
+        for (&level, &reward) in level_seeds.iter().zip(rewards) {
+            if reward > 0.0 {
+                self.levels.insert(level);
+            }
+        }
+    }
+
+    /// A finished episode.
+    pub fn observe_episode(&mut self, episode: &EpisodeRecord) {
+        if episode.episode_return > 0.0 {
+            self.levels.insert(episode.level_seed);
+        }
+    }
+
+    pub fn len(&self) -> u64 {
+        self.levels.len() as u64
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.levels.is_empty()
+    }
+}
+
 /// One update: its `metrics.jsonl` row, the same in both modes (the learner role's, also
 /// sent as its `"event": "update"` line, and `train --serial`'s, where one process plays the
 /// server, the only actor and the learner). Undefined values are `null`: no BC, no BeBold,
@@ -58,6 +96,10 @@ pub struct UpdateRow {
     pub intrinsic_mean: Option<f64>,
     /// A full window's mean, null until 100 training episodes have finished.
     pub return_mean100: Option<f64>,
+    /// Distinct training levels solved at least once so far ([`SolvedLevels`]); 0 in rows
+    /// written before the column existed.
+    #[serde(default)]
+    pub levels_solved: u64,
     /// Success rate over the same full window (serial mode; the server's Stats carry none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub success_rate100: Option<f64>,

@@ -33,7 +33,7 @@ use serde::{Deserialize, Serialize};
 use crate::bc::{DemoBuffer, FinishedEpisode, SeededSteps};
 use crate::error::LearnerError;
 use crate::learner::{Learner, LearnerConfig};
-use crate::metrics::{PhaseMs, UpdateRow, finite, push_episode};
+use crate::metrics::{PhaseMs, SolvedLevels, UpdateRow, finite, push_episode};
 use crate::rollout::Rollout;
 use headstart_proto::window::ReturnWindow;
 
@@ -53,6 +53,9 @@ struct SerialState {
     /// Each slot's action generator, as its own JSON (a `Pcg64` holds u128s).
     slot_rngs: Vec<String>,
     window: ReturnWindow,
+    /// Absent in checkpoints written before the column existed.
+    #[serde(default)]
+    solved: SolvedLevels,
     wall_s: f64,
     pretrained: bool,
 }
@@ -124,6 +127,7 @@ pub struct SerialRun<E: VecEnv> {
     slot_rngs: Vec<Pcg64>,
     episodes: SlotEpisodes,
     window: ReturnWindow,
+    solved: SolvedLevels,
     /// Every action sent to the env, in order (for exact resume by replay).
     action_log: Vec<u8>,
     pretrained: bool,
@@ -148,6 +152,7 @@ impl<E: VecEnv> SerialRun<E> {
             env,
             slot_rngs,
             window: ReturnWindow::default(),
+            solved: SolvedLevels::default(),
             action_log: Vec::new(),
             pretrained: false,
             wall_offset: 0.0,
@@ -220,6 +225,7 @@ impl<E: VecEnv> SerialRun<E> {
         self.action_log.extend_from_slice(&rollout.actions);
         for ep in &records {
             push_episode(&mut self.window, ep);
+            self.solved.observe_episode(ep);
         }
         // The server commits version v's episodes when the learner takes version v's batch,
         // so they are in the table before this update's BC samples.
@@ -263,6 +269,7 @@ impl<E: VecEnv> SerialRun<E> {
             bc_steps: c.bc_steps,
             intrinsic_mean: None,
             return_mean100: self.window.mean_return(),
+            levels_solved: self.solved.len(),
             success_rate100: self.window.success_rate(),
             episodes_in_window: self.window.len() as u64,
             episodes_total: self.window.total,
@@ -358,6 +365,7 @@ impl<E: VecEnv> SerialRun<E> {
             serial: self.config.clone(),
             slot_rngs,
             window: self.window.clone(),
+            solved: self.solved.clone(),
             wall_s: self.wall_offset + self.started.elapsed().as_secs_f64(),
             pretrained: self.pretrained,
         };
@@ -433,6 +441,7 @@ impl<E: VecEnv> SerialRun<E> {
             slot_rngs,
             episodes,
             window: state.window,
+            solved: state.solved,
             action_log: log,
             pretrained: state.pretrained,
             wall_offset: state.wall_s,

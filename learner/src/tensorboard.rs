@@ -170,6 +170,7 @@ impl EventWriter {
                     ("perf/phase_ms_bc", row.phase_ms.bc),
                     ("demos/rows", row.demo_rows as f64),
                     ("train/episodes_total", row.episodes_total as f64),
+                    ("train/levels_solved", row.levels_solved as f64),
                 ];
                 for (tag, value) in [
                     ("train/return_mean100", row.return_mean100),

@@ -10,6 +10,7 @@ use candle_core::Device;
 
 use super::error::ServiceError;
 use crate::checkpoint::{read_checkpoint, write_replacing};
+use crate::metrics::SolvedLevels;
 use crate::{Learner, LearnerConfig, LearnerError};
 
 /// How old the last fsynced checkpoint may get.
@@ -35,6 +36,9 @@ pub struct Saved {
     pub version: u64,
     /// Seconds of training before this checkpoint, over all of the run's learner processes.
     pub wall_s: f64,
+    /// The training levels solved so far (absent in older checkpoints).
+    #[serde(default)]
+    pub solved: SolvedLevels,
 }
 
 impl Checkpoints {
@@ -55,12 +59,14 @@ impl Checkpoints {
         learner: &Learner,
         version: u64,
         wall_s: f64,
+        solved: &SolvedLevels,
         fsync: bool,
     ) -> Result<(), ServiceError> {
         let saved = Saved {
             role: "learner".into(),
             version,
             wall_s,
+            solved: solved.clone(),
         };
         let extra = serde_json::to_value(saved).expect("Saved is plain data");
         let bytes = learner.checkpoint_bytes(&extra)?;

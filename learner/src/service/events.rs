@@ -107,6 +107,7 @@ mod tests {
             bc_steps: 15,
             intrinsic_mean: None,
             return_mean100: None,
+            levels_solved: 0,
             success_rate100: None,
             episodes_in_window: 12,
             episodes_total: 12,

@@ -188,6 +188,7 @@ pub async fn run(
                 wall_before: saved.wall_s,
                 started: Instant::now(),
                 checkpoints,
+                solved: saved.solved,
             };
             tracing::info!(
                 checkpoint_version = saved.version,
@@ -215,6 +216,7 @@ pub async fn run(
                 wall_before: 0.0,
                 started: Instant::now(),
                 checkpoints,
+                solved: Default::default(),
             };
             if pretrain_steps > 0 {
                 let (back, loss) = tokio::select! {
@@ -318,6 +320,9 @@ pub async fn run(
         tracing::debug!(version = run.version, "rollout batch received");
         let ppo_since = Instant::now();
         let mut rollout = rollout_from_batch(&batch, spec.obs_len())?;
+        for chunk in &batch.chunks {
+            run.solved.observe_steps(&chunk.level_seeds, &chunk.rewards);
+        }
         let intrinsic_mean = bebold.as_mut().map(|b| b.shape(&mut rollout));
         let first_bc_step = learner.counters().bc_steps;
         let ppo = tokio::task::spawn_blocking(move || {
@@ -392,7 +397,8 @@ pub async fn run(
             bc_steps: after.bc_steps,
             intrinsic_mean,
             return_mean100: server.return_mean100,
-            success_rate100: None,
+            levels_solved: run.solved.len(),
+            success_rate100: server.success_rate100,
             episodes_in_window: server.episodes_in_window,
             episodes_total: server.episodes_total,
             demo_rows: server.demo_rows,

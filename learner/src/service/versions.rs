@@ -21,6 +21,7 @@ use super::link::Link;
 use super::publish::publish;
 use super::{Events, emit};
 use crate::Learner;
+use crate::metrics::SolvedLevels;
 
 /// The version this process serves: the checkpoint's (`resumed`) unless the server serves a
 /// newer one; a fresh learner's is above whatever the server serves.
@@ -40,6 +41,8 @@ pub struct Run {
     pub wall_before: f64,
     pub started: Instant,
     pub checkpoints: Option<Checkpoints>,
+    /// The training levels solved so far, from the rollout chunks trained on.
+    pub solved: SolvedLevels,
 }
 
 impl Run {
@@ -59,7 +62,7 @@ impl Run {
 
     fn save(&self, learner: &Learner, fsync: bool) -> Result<(), ServiceError> {
         match &self.checkpoints {
-            Some(c) => c.save(learner, self.version, self.wall_s(), fsync),
+            Some(c) => c.save(learner, self.version, self.wall_s(), &self.solved, fsync),
             None => Ok(()),
         }
     }

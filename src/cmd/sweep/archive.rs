@@ -9,11 +9,14 @@ use super::marker::MARKER;
 
 /// Columns of a metrics row that the archive keeps: what figures and summaries read, and the
 /// BC-only row. `wall_s` is rounded to 0.1 s (full precision triples the file).
-const CURVE_COLUMNS: [&str; 10] = [
+const CURVE_COLUMNS: [&str; 13] = [
     "event",
     "frames",
     "return_mean100",
+    "success_rate100",
+    "levels_solved",
     "episodes_in_window",
+    "episodes_total",
     "test_return",
     "wall_s",
     "pretrain_eval_return",
