@@ -233,3 +233,77 @@ fn serial_resume_with_bc_continues_bit_identically() {
     let resumed = serial(&split, 3, &["--resume"]);
     assert_eq!(resumed, straight);
 }
+
+/// A service run killed outright (every role SIGKILLed after update 2: a lost session) and
+/// started again with `--resume` ends with the weights of the same run never stopped, after
+/// every update: the learner resumes from its checkpoint, the server restores its demos
+/// table (pinned and ranked online episodes) from the run's data dir without the demos being
+/// submitted again, and the actors take their slots up from their state dirs.
+#[test]
+fn a_killed_service_run_resumes_from_its_checkpoint_bit_identically() {
+    let dir = scratch("service-resume");
+    let config = write_config(&dir);
+    let straight = service(&config, &dir.join("straight"), 5, 2, 2);
+    assert_eq!(straight.len() as u64, UPDATES);
+
+    let killed = dir.join("killed");
+    let args: Vec<String> = vec![
+        config.display().to_string(),
+        "--run-dir".into(),
+        killed.display().to_string(),
+        "learner.seed=5".into(),
+        "actors.seed=5".into(),
+        "actors.count=2".into(),
+        "actors.envs=2".into(),
+    ];
+    let arg_refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut first = common::Train::spawn(&arg_refs);
+    first.until_where("update", |v| v["row"]["update"] == 1);
+    for pid in first.pids.clone() {
+        common::kill9(pid);
+    }
+    first.child.kill().unwrap();
+    first.child.wait().unwrap();
+    for pid in &first.pids {
+        while common::still_running(*pid) {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+    let before = weights_sequence(&killed);
+    assert!(
+        !before.is_empty() && before.len() < UPDATES as usize,
+        "{before:?}"
+    );
+
+    let mut resume = args.clone();
+    resume.push("--resume".into());
+    run(&resume);
+    assert_eq!(weights_sequence(&killed), straight);
+
+    // A resume of another config is refused and leaves the run as it was.
+    let mut other = args.clone();
+    other.extend(["learner.total_frames=8192".into(), "--resume".into()]);
+    let out = Command::new(EXE)
+        .arg("train")
+        .args(&other)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("another config"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(weights_sequence(&killed), straight);
+    // And so is a resume where no run is.
+    let mut nothing = args.clone();
+    nothing[2] = dir.join("nothing").display().to_string();
+    nothing.push("--resume".into());
+    let out = Command::new(EXE)
+        .arg("train")
+        .args(&nothing)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no run to continue"));
+}

@@ -6,9 +6,10 @@
 //! `summary.json`, `curve.png`, `logs/`), with the child's stdout in `train.jsonl`, its stderr
 //! in `train.log`, and `sweep-run.json` written only once the run finished as planned. That
 //! marker is what makes the sweep resumable: a finished run (same resolved config, hash in
-//! the marker) is skipped, an unfinished one (killed sweep, machine lost) starts again from
-//! scratch in a clean folder, which gives the same result because a sync run is
-//! deterministic. A failed run is retried once, then reported; the sweep goes on with the
+//! the marker) is skipped, an unfinished one (killed sweep, machine lost) goes on from its
+//! last checkpoint (`train --resume`; a MiniGrid sync run ends with the weights it would
+//! have had uninterrupted) or, with none yet, starts again from scratch in a clean folder.
+//! A failed run is retried once, from scratch, then reported; the sweep goes on with the
 //! rest and exits non-zero at the end.
 //!
 //! `--archive DIR` keeps what a figure needs of every finished run, small enough to commit:

@@ -121,7 +121,11 @@ pub struct TrainArgs {
     /// Write a checkpoint every N updates (0: only at the end).
     #[arg(long, default_value_t = 50)]
     pub checkpoint_every: u64,
-    /// Continue the run in --run-dir from its checkpoint (same arguments as the original).
+    /// Continue the run in --run-dir from its checkpoint (same config or arguments as the
+    /// original). Service mode: the buffer server restores its table from the run's
+    /// `buffer-data`, the learner resumes from `checkpoints/latest.safetensors`, MiniGrid
+    /// actors take their slots up from `actor-state` (Procgen actors start their slots
+    /// anew: libenv's level state cannot be saved).
     #[arg(long)]
     pub resume: bool,
     /// --serial: episodes of the BC-only evaluation after pre-training (default 100; 0:

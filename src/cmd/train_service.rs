@@ -24,6 +24,7 @@ mod chaos;
 mod children;
 pub(crate) mod plan;
 pub(crate) mod resolve;
+pub(crate) mod resume;
 mod supervise;
 pub(crate) mod tls;
 
@@ -36,10 +37,10 @@ use super::collect::{self, CollectArgs, Threshold};
 use super::train::{TrainArgs, TransportArg};
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
-    if args.task.is_some() || args.demos.is_some() || args.resume {
+    if args.task.is_some() || args.demos.is_some() {
         return Err(super::bad_input(
-            "--task, --demos and --resume belong to --serial; without it, give a config \
-             and overrides such as env.task=DoorKey-5x5",
+            "--task and --demos belong to --serial; without it, give a config and overrides \
+             such as env.task=DoorKey-5x5",
         ));
     }
     let targets = resolve::Targets {
@@ -57,6 +58,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         run_dir: args.run_dir.as_deref(),
         tls: &args.tls,
         chaos,
+        resume: args.resume,
     };
     service.run(resolved, Vec::new(), json!({}))?;
     Ok(())
@@ -89,6 +91,7 @@ pub fn collect(args: CollectArgs) -> anyhow::Result<()> {
         run_dir: args.run_dir.as_deref(),
         tls: &args.tls,
         chaos: None,
+        resume: false,
     };
     let outcome = service.run(resolved, thresholds.clone(), provenance)?;
     let made: Vec<&str> = outcome
@@ -119,6 +122,8 @@ struct Service<'a> {
     tls: &'a tls::ServiceTlsArgs,
     /// `--chaos`: kill roles on purpose.
     chaos: Option<chaos::Chaos>,
+    /// `--resume`: continue the run in the run dir (its checkpoint, table and actor state).
+    resume: bool,
 }
 
 impl Service<'_> {
@@ -134,25 +139,27 @@ impl Service<'_> {
             .parse::<std::net::SocketAddr>()
             .map_err(|_| super::bad_input(format!("--listen {listen:?}: expected HOST:PORT")))?;
         let run_dir = resolve::run_dir(&resolved.config, self.run_dir);
-        std::fs::create_dir_all(&run_dir)
-            .with_context(|| format!("creating run dir {}", run_dir.display()))?;
-        // A new run starts from an empty table, not from a previous run's snapshot here,
-        // and its actors from their seeds, not from a previous run's slots.
-        for state in ["buffer-data", supervise::ACTOR_STATE] {
-            let dir = run_dir.join(state);
-            if dir.exists() {
-                std::fs::remove_dir_all(&dir)
-                    .with_context(|| format!("clearing {}", dir.display()))?;
+        let shm = resolve::uplink_name(self.transport, &run_dir);
+        let resolved_toml = resolve::resolved_toml(&resolved.config, shm.as_deref())?;
+        let resolved_path = run_dir.join("config.toml");
+        if self.resume {
+            resume::check(&run_dir, &resolved_toml)?;
+        } else {
+            std::fs::create_dir_all(&run_dir)
+                .with_context(|| format!("creating run dir {}", run_dir.display()))?;
+            // A new run starts from an empty table, not from a previous run's snapshot
+            // here, and its actors from their seeds, not from a previous run's slots.
+            for state in [supervise::BUFFER_DATA, supervise::ACTOR_STATE] {
+                let dir = run_dir.join(state);
+                if dir.exists() {
+                    std::fs::remove_dir_all(&dir)
+                        .with_context(|| format!("clearing {}", dir.display()))?;
+                }
             }
+            std::fs::write(&resolved_path, &resolved_toml)
+                .with_context(|| format!("writing {}", resolved_path.display()))?;
         }
         let tls = self.tls.plan(&run_dir)?;
-        let shm = resolve::uplink_name(self.transport, &run_dir);
-        let resolved_path = run_dir.join("config.toml");
-        std::fs::write(
-            &resolved_path,
-            resolve::resolved_toml(&resolved.config, shm.as_deref())?,
-        )
-        .with_context(|| format!("writing {}", resolved_path.display()))?;
         let title = resolved.config.name.clone();
         let launch = supervise::Launch {
             config: resolved.config,
@@ -165,13 +172,21 @@ impl Service<'_> {
             provenance,
             tls,
             chaos: self.chaos,
+            resume: self.resume,
         };
         // One thread: the children's PR_SET_PDEATHSIG follows the thread that spawned them.
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()
             .context("starting the tokio runtime")?;
-        let outcome = runtime.block_on(supervise::run(launch))?;
+        let mut outcome = runtime.block_on(supervise::run(launch))?;
+        if self.resume {
+            // This launch saw only the rows after the checkpoint; the learner's
+            // metrics.jsonl holds the whole run.
+            let metrics = run_dir.join("metrics.jsonl");
+            outcome.curve = super::plot::read_curve(&metrics)?;
+            outcome.test_curve = super::plot::read_test_curve(&metrics)?;
+        }
         let curve = run_dir.join("curve.png");
         super::plot::write_curve(&outcome.curve, &outcome.test_curve, &title, &curve)?;
         let mut summary = json!({

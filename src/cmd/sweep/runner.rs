@@ -16,6 +16,7 @@ use super::SweepArgs;
 use super::planned::Planned;
 use super::progress::{duration_text, print_json};
 use crate::cmd::train::TransportArg;
+use crate::cmd::train_service::resume::resumable;
 
 /// A run in progress.
 pub(super) struct Running {
@@ -134,16 +135,32 @@ impl Sweep {
         Ok(())
     }
 
-    /// Starts one attempt in a clean run folder.
+    /// Starts one attempt: the first continues an unfinished run that checkpointed (a
+    /// killed sweep, a lost session: `train --resume`, which refuses a run of another
+    /// config), any other starts in a clean run folder.
     fn start(&self, run: Planned, attempt: u32) -> anyhow::Result<Running> {
-        if run.dir.exists() {
+        let resume = attempt == 1 && resumable(&run.dir);
+        if resume {
+            self.say(format!(
+                "[sweep] {}: resuming from its checkpoint",
+                run.label()
+            ));
+        } else if run.dir.exists() {
             std::fs::remove_dir_all(&run.dir)
                 .with_context(|| format!("clearing the unfinished run {}", run.dir.display()))?;
         }
         std::fs::create_dir_all(&run.dir)
             .with_context(|| format!("creating {}", run.dir.display()))?;
-        let stdout_log = std::fs::File::create(run.dir.join("train.jsonl"))?;
-        let stderr_log = std::fs::File::create(run.dir.join("train.log"))?;
+        let log = |name: &str| {
+            std::fs::OpenOptions::new()
+                .create(true)
+                .write(true)
+                .append(resume)
+                .truncate(!resume)
+                .open(run.dir.join(name))
+        };
+        let stdout_log = log("train.jsonl")?;
+        let stderr_log = log("train.log")?;
         let mut command = Command::new(&self.exe);
         command
             .arg("train")
@@ -155,6 +172,9 @@ impl Sweep {
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(stderr_log);
+        if resume {
+            command.arg("--resume");
+        }
         // A sweep that dies takes its runs with it (they restart on resume), rather than
         // leaving orphans that write into folders the next sweep clears.
         // SAFETY: prctl is async-signal-safe and touches no memory of the parent.

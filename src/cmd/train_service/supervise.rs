@@ -36,6 +36,8 @@ use crate::config::RunConfig;
 const MAX_RESTARTS: u32 = 5;
 /// The run dir's folder of the actors' durable slot state, one folder per actor.
 pub const ACTOR_STATE: &str = "actor-state";
+/// The run dir's folder the buffer server keeps its table and logs in.
+pub const BUFFER_DATA: &str = "buffer-data";
 /// How long a role gets between SIGTERM and SIGKILL.
 const GRACE: Duration = Duration::from_secs(10);
 
@@ -56,6 +58,9 @@ pub struct Launch {
     pub tls: super::tls::Planned,
     /// `--chaos`: the kill schedule.
     pub chaos: Option<Chaos>,
+    /// `--resume`: the server restores the run's table (its demos were submitted by the
+    /// first launch) and the learner resumes from its checkpoint.
+    pub resume: bool,
 }
 
 /// What the run reached.
@@ -144,7 +149,7 @@ fn spawn_server(launch: &Launch, children: &mut Children, listen: &str) -> anyho
         .with_context(|| format!("writing {}", server_config.display()))?;
     let mut args = plan::server_args(
         listen,
-        &launch.run_dir.join("buffer-data"),
+        &launch.run_dir.join(BUFFER_DATA),
         &server_config,
         launch.shm.as_deref(),
     );
@@ -322,13 +327,13 @@ async fn drive(
     let Some(grpc) = start_server(launch, children, shutdown).await? else {
         return Ok(());
     };
-    if !submit_demos(launch, children, &grpc, shutdown).await? {
+    if !launch.resume && !submit_demos(launch, children, &grpc, shutdown).await? {
         return Ok(());
     }
     let config = &launch.config;
     let started = Instant::now();
     let _bar = crate::cmd::progress::start("train", config.learner.total_frames, "frames");
-    let pid = spawn_learner(launch, children, &grpc, true)?;
+    let pid = spawn_learner(launch, children, &grpc, !launch.resume)?;
     print(&json!({"event": "spawned", "role": "learner", "pid": pid}));
     for index in 0..config.actors.count {
         spawn_actor(launch, children, &grpc, index)?;
@@ -388,9 +393,14 @@ async fn drive(
                 if line.contains("\"evaluation\"") {
                     let file = match evaluations.as_mut() {
                         Some(f) => f,
-                        None => evaluations.insert(std::fs::File::create(
-                            launch.run_dir.join("evaluations.jsonl"),
-                        )?),
+                        None => evaluations.insert(
+                            std::fs::OpenOptions::new()
+                                .create(true)
+                                .write(true)
+                                .append(launch.resume)
+                                .truncate(!launch.resume)
+                                .open(launch.run_dir.join("evaluations.jsonl"))?,
+                        ),
                     };
                     writeln!(file, "{line}")?;
                 }
