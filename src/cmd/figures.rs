@@ -62,7 +62,7 @@ pub fn draw_figures(
             continue;
         }
         let path = out_dir.join(format!("{}.png", figure.name));
-        draw(&groups, figure.title, &path)?;
+        draw(&groups, figure.title, figure.y_max, &path)?;
         drawn.push((figure.name.to_owned(), path, groups.len()));
     }
     Ok(drawn)

@@ -9,7 +9,12 @@ use super::group::{Group, mean_std};
 use crate::cmd::plot::PALETTE;
 
 /// Mean lines with +- std bands and dashed BC-only levels, one colour per config.
-pub(super) fn draw(groups: &[(Group, &str)], title: &str, path: &Path) -> anyhow::Result<()> {
+pub(super) fn draw(
+    groups: &[(Group, &str)],
+    title: &str,
+    y_max: f64,
+    path: &Path,
+) -> anyhow::Result<()> {
     let bands: Vec<Vec<(f64, f64, f64)>> = groups.iter().map(|(g, _)| g.band()).collect();
     let max_x = bands
         .iter()
@@ -22,7 +27,7 @@ pub(super) fn draw(groups: &[(Group, &str)], title: &str, path: &Path) -> anyhow
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(50)
-        .build_cartesian_2d(0.0..max_x / 1e6, 0.0..1.0)
+        .build_cartesian_2d(0.0..max_x / 1e6, 0.0..y_max)
         .map_err(plot_error)?;
     chart
         .configure_mesh()
@@ -35,7 +40,7 @@ pub(super) fn draw(groups: &[(Group, &str)], title: &str, path: &Path) -> anyhow
         let thin = thin_out(band, 600);
         let mut outline: Vec<(f64, f64)> = thin
             .iter()
-            .map(|p| (p.0 / 1e6, (p.1 + p.2).min(1.0)))
+            .map(|p| (p.0 / 1e6, (p.1 + p.2).min(y_max)))
             .collect();
         outline.extend(thin.iter().rev().map(|p| (p.0 / 1e6, (p.1 - p.2).max(0.0))));
         if outline.len() > 2 {

@@ -1,5 +1,5 @@
-//! The paper's MiniGrid figures: for each, the configs it compares with their legend labels
-//! and the return threshold its text quotes.
+//! The paper's figures: for each, the configs it compares with their legend labels, the
+//! return threshold its text quotes and the top of its return axis.
 
 /// One of the paper's figures: which configs it compares, the threshold its text quotes.
 pub struct Figure {
@@ -9,9 +9,11 @@ pub struct Figure {
     pub lines: &'static [(&'static str, &'static str)],
     /// The return the paper's text times ("return 0.8 after ~0.6M frames").
     pub threshold: f64,
+    /// Top of the return axis: a MiniGrid return is at most 1, a Procgen Ninja return 10.
+    pub y_max: f64,
 }
 
-/// The paper's MiniGrid figures, in its order.
+/// The paper's figures, in its order (MiniGrid, then Procgen).
 pub const FIGURES: &[Figure] = &[
     Figure {
         name: "ppo-only",
@@ -23,6 +25,7 @@ pub const FIGURES: &[Figure] = &[
             ("ppo-mn12s10", "MN12S10"),
         ],
         threshold: 0.5,
+        y_max: 1.0,
     },
     Figure {
         name: "pretrain3k-o1dlhb",
@@ -34,6 +37,7 @@ pub const FIGURES: &[Figure] = &[
             ("ppo-o1dlhb", "PPO only"),
         ],
         threshold: 0.8,
+        y_max: 1.0,
     },
     Figure {
         name: "pretrain3k-mn12s10",
@@ -45,6 +49,7 @@ pub const FIGURES: &[Figure] = &[
             ("ppo-mn12s10", "PPO only"),
         ],
         threshold: 0.5,
+        y_max: 1.0,
     },
     Figure {
         name: "pretrain10k-o1dlhb",
@@ -56,6 +61,7 @@ pub const FIGURES: &[Figure] = &[
             ("ppo-o1dlhb", "PPO only"),
         ],
         threshold: 0.8,
+        y_max: 1.0,
     },
     Figure {
         name: "pretrain10k-mn12s10",
@@ -67,6 +73,7 @@ pub const FIGURES: &[Figure] = &[
             ("ppo-mn12s10", "PPO only"),
         ],
         threshold: 0.5,
+        y_max: 1.0,
     },
     Figure {
         name: "pretrain-mn12s10-tmax480",
@@ -76,6 +83,7 @@ pub const FIGURES: &[Figure] = &[
             ("pretrain10k-mn12s10-10", "default t_max"),
         ],
         threshold: 0.5,
+        y_max: 1.0,
     },
     Figure {
         name: "concurrent-o1dlhb",
@@ -87,6 +95,7 @@ pub const FIGURES: &[Figure] = &[
             ("ppo-o1dlhb", "PPO only"),
         ],
         threshold: 0.8,
+        y_max: 1.0,
     },
     Figure {
         name: "concurrent-mn12s10",
@@ -98,6 +107,7 @@ pub const FIGURES: &[Figure] = &[
             ("ppo-mn12s10", "PPO only"),
         ],
         threshold: 0.5,
+        y_max: 1.0,
     },
     Figure {
         name: "both-o1dlhb",
@@ -109,6 +119,7 @@ pub const FIGURES: &[Figure] = &[
             ("ppo-o1dlhb", "PPO only"),
         ],
         threshold: 0.8,
+        y_max: 1.0,
     },
     Figure {
         name: "both-mn12s10",
@@ -120,6 +131,7 @@ pub const FIGURES: &[Figure] = &[
             ("ppo-mn12s10", "PPO only"),
         ],
         threshold: 0.5,
+        y_max: 1.0,
     },
     Figure {
         name: "lowdata-pretrain-o1dlhb",
@@ -132,6 +144,7 @@ pub const FIGURES: &[Figure] = &[
             ("lowdata-pretrain-o1dlhb-90-20traj", "20 levels"),
         ],
         threshold: 0.8,
+        y_max: 1.0,
     },
     Figure {
         name: "lowdata-pretrain-mn12s10",
@@ -144,6 +157,7 @@ pub const FIGURES: &[Figure] = &[
             ("lowdata-pretrain-mn12s10-60-5traj", "60%, 5 levels"),
         ],
         threshold: 0.5,
+        y_max: 1.0,
     },
     Figure {
         name: "lowdata-concurrent-filled",
@@ -175,5 +189,16 @@ pub const FIGURES: &[Figure] = &[
             ),
         ],
         threshold: 0.5,
+        y_max: 1.0,
+    },
+    Figure {
+        name: "buffer1ep-ninja",
+        title: "Ninja, 200 levels: concurrent IL with Buffer_1ep_random vs PPO",
+        lines: &[
+            ("buffer1ep-random-ninja", "PPO + IL, Buffer_1ep_random"),
+            ("ppo-ninja", "PPO only"),
+        ],
+        threshold: 5.0,
+        y_max: 10.0,
     },
 ];
