@@ -9,18 +9,15 @@
 
 use std::time::Instant;
 
-use bytes::Bytes;
 use headstart_buffer_server::config::{DemosConfig, Rank};
 use headstart_buffer_server::demos::{DemoTable, Origin};
-use headstart_envs::VecEnv;
-use headstart_envs::procgen::{Game, OBS_BYTES, ProcgenOptions, ProcgenVecEnv};
+use headstart_envs::procgen::{Game, OBS_BYTES, ProcgenOptions};
 use headstart_proto::v1::{Episode, EpisodeSource};
-use rand::{Rng, SeedableRng};
-use rand_pcg::Pcg64;
 use serde_json::json;
 
 use super::bench_buffer::{BufferBenchArgs, percentile};
 use super::bench_soak::server::resident_kb;
+use super::demos::RandomPlay;
 use super::{bad_input, progress};
 
 pub fn buffer1ep(args: &BufferBenchArgs) -> anyhow::Result<()> {
@@ -28,7 +25,7 @@ pub fn buffer1ep(args: &BufferBenchArgs) -> anyhow::Result<()> {
     let envs = 16;
     let mut options = ProcgenOptions::new(game, envs);
     options.num_levels = args.levels;
-    let mut env = ProcgenVecEnv::new(options).map_err(|e| bad_input(e.to_string()))?;
+    options.validate().map_err(|e| bad_input(e.to_string()))?;
     let mut table = DemoTable::new(DemosConfig {
         rank: Rank::OnePerLevel,
         w1: 0.0,
@@ -37,43 +34,19 @@ pub fn buffer1ep(args: &BufferBenchArgs) -> anyhow::Result<()> {
         ..DemosConfig::default()
     });
     let env_id = format!("procgen:{}", game.name());
-    let mut rng = Pcg64::seed_from_u64(0);
-    // Per slot: the running episode's observations (each frame before its action),
-    // actions and rewards.
-    let mut running: Vec<(Vec<u8>, Vec<u8>, Vec<f32>)> = vec![Default::default(); envs];
+    let header = Episode {
+        env_id: env_id.clone(),
+        source: EpisodeSource::Online as i32,
+        ..Default::default()
+    };
+    // The stepping of `demos generate --task procgen:...` (one action generator per slot).
+    let mut play = RandomPlay::new(options, 0, header)?;
     let rss_start_kb = resident_kb(std::process::id()).unwrap_or(0);
     let (mut frames, mut inserted, mut insert_s) = (0u64, 0u64, Vec::new());
     let _bar = progress::start("bench buffer: buffer1ep", args.frames, "frames");
     while frames < args.frames {
-        let actions: Vec<u8> = (0..envs)
-            .map(|_| rng.random_range(0..env.num_actions() as u8))
-            .collect();
-        // Each slot's frame before its action, taken before the step overwrites it.
-        for (slot, (obs, acts, _)) in running.iter_mut().enumerate() {
-            obs.extend_from_slice(&env.observations()[slot * OBS_BYTES..(slot + 1) * OBS_BYTES]);
-            acts.push(actions[slot]);
-        }
-        let levels = env.level_seeds().to_vec();
-        env.step(&actions)?;
+        let finished: Vec<Episode> = play.step()?.into_iter().map(|(e, _)| e).collect();
         frames += envs as u64;
-        let mut finished = Vec::new();
-        for slot in 0..envs {
-            running[slot].2.push(env.rewards()[slot]);
-            if env.terminated()[slot] || env.truncated()[slot] {
-                let (obs, acts, rewards) = std::mem::take(&mut running[slot]);
-                finished.push(Episode {
-                    env_id: env_id.clone(),
-                    level_seed: levels[slot],
-                    observations: Bytes::from(obs),
-                    actions: Bytes::from(acts),
-                    rewards,
-                    terminated: env.terminated()[slot],
-                    truncated: env.truncated()[slot],
-                    source: EpisodeSource::Online as i32,
-                    ..Default::default()
-                });
-            }
-        }
         if !finished.is_empty() {
             inserted += finished.len() as u64;
             let start = Instant::now();

@@ -1,12 +1,13 @@
 //! `headstart demos`: demonstration datasets (docs/datasets.md). Generate them with the
-//! expert bot or a random policy, import the paper's `.npy` buffers or Minari datasets,
-//! replay-verify them, print the paper's buffer table, and export back to the paper's layout
-//! or to Minari.
+//! expert bot or a random policy (Procgen: random policy, e.g. the paper's
+//! Buffer_1ep_random), import the paper's `.npy` buffers or Minari datasets, replay-verify
+//! them, print the paper's buffer table, and export back to the paper's layout or to Minari.
 
 mod card;
 pub mod client;
 mod export;
 mod generate;
+mod generate_procgen;
 mod import;
 mod levels;
 mod minari;
@@ -14,6 +15,8 @@ mod stats;
 #[cfg(test)]
 mod tests;
 mod verify;
+
+pub use generate_procgen::RandomPlay;
 
 use std::path::Path;
 

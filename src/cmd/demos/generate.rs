@@ -1,20 +1,24 @@
 //! `demos generate`: episodes from the expert bot (optionally epsilon-noisy) or a uniformly
-//! random policy, written as a dataset. Episode i plays level `A + i mod (B - A)`, so the
-//! levels are covered evenly and the file is a pure function of the arguments.
+//! random policy, written as a dataset. MiniGrid: episode i plays level `A + i mod (B - A)`,
+//! so the levels are covered evenly and the file is a pure function of the arguments.
+//! Procgen (`--task procgen:<game>`, random policy only): `generate_procgen`.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
+use headstart_buffer_server::config::DEFAULT_OBS_MEMORY_BUDGET_MB;
 use headstart_envs::bot::{self, BotError, DemoPolicy, RecordedEpisode};
 use headstart_envs::minigrid::{MiniGridEnv, NUM_ACTIONS};
+use headstart_envs::procgen::Game;
 use headstart_proto::dataset::{DatasetMetadata, DatasetSource, DatasetWriter, EpisodeRef};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use serde_json::json;
 
 use super::dataset_error;
+use super::generate_procgen::{self, KeepRule};
 use super::levels::{parse_action_order, parse_levels, parse_rng, parse_task};
 use crate::cmd::bad_input;
 
@@ -28,19 +32,40 @@ pub enum PolicyKind {
 
 #[derive(Args)]
 pub struct GenerateArgs {
-    /// Task id: gym id, short id (DoorKey-5x5) or the paper's alias (O1Dlhb, O2Dlh, MN7S8, MN12S10).
+    /// Task id: gym id, short id (DoorKey-5x5) or the paper's alias (O1Dlhb, O2Dlh, MN7S8,
+    /// MN12S10), or `procgen:<game>` (random policy only).
     #[arg(long)]
     pub task: String,
-    /// Number of episodes to record.
+    /// MiniGrid: number of episodes to record.
     #[arg(long)]
-    pub episodes: u64,
-    /// RNG that turns level seeds into layouts: numpy (minigrid 3.x) or gym021 (the paper's levels).
-    #[arg(long, default_value = "numpy")]
-    pub rng: String,
-    /// Action numbering stored in the file: upstream or paper.
-    #[arg(long, default_value = "upstream")]
-    pub action_order: String,
-    /// Level seeds A..B (half-open), played in order and cycled; default 0..episodes.
+    pub episodes: Option<u64>,
+    /// Procgen: env steps to play, summed over the slots (rounded up to whole vector steps).
+    #[arg(long)]
+    pub frames: Option<u64>,
+    /// Procgen: env slots stepped together (default 64).
+    #[arg(long)]
+    pub envs: Option<usize>,
+    /// Procgen: easy (default) or hard.
+    #[arg(long)]
+    pub distribution_mode: Option<String>,
+    /// Procgen: which finished episodes the file keeps (default one-per-level, the paper's
+    /// Buffer_1ep; all: every one).
+    #[arg(long, value_enum)]
+    pub keep: Option<KeepRule>,
+    /// Procgen, one-per-level: observation MiB the table holds uncompressed before it
+    /// LZ4-compresses further episodes (memory only; the file is the same).
+    #[arg(long, default_value_t = DEFAULT_OBS_MEMORY_BUDGET_MB)]
+    pub obs_memory_budget_mb: u64,
+    /// MiniGrid: RNG that turns level seeds into layouts: numpy (default, minigrid 3.x) or
+    /// gym021 (the paper's levels).
+    #[arg(long)]
+    pub rng: Option<String>,
+    /// MiniGrid: action numbering stored in the file: upstream (default) or paper.
+    #[arg(long)]
+    pub action_order: Option<String>,
+    /// Level seeds A..B (half-open). MiniGrid: played in order and cycled, default
+    /// 0..episodes. Procgen: libenv draws each episode's level uniformly from them, default
+    /// 0..200 (the benchmark's training levels).
     #[arg(long)]
     pub levels: Option<String>,
     /// Who acts.
@@ -49,7 +74,8 @@ pub struct GenerateArgs {
     /// Bot only: probability of a uniformly random action at each step (the bot replans after it).
     #[arg(long, default_value_t = 0.0)]
     pub epsilon: f64,
-    /// Seeds the random actions (epsilon noise, random policy).
+    /// Seeds the random actions (epsilon noise, random policy); Procgen: also libenv's level
+    /// streams (at most 2^31 - 1).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Bot only: states one search may visit before the level is skipped.
@@ -61,15 +87,33 @@ pub struct GenerateArgs {
 }
 
 pub fn run(args: &GenerateArgs) -> anyhow::Result<()> {
-    let task = parse_task(&args.task)?;
-    let rng_kind = parse_rng(&args.rng)?;
-    let order = parse_action_order(&args.action_order)?;
-    if args.episodes == 0 {
-        return Err(bad_input("--episodes must be at least 1"));
+    if args.task.starts_with("procgen:") {
+        let game = Game::from_task_id(&args.task).map_err(|e| bad_input(format!("--task: {e}")))?;
+        return generate_procgen::run(args, game);
     }
+    let task = parse_task(&args.task)?;
+    let rng_kind = parse_rng(args.rng.as_deref().unwrap_or("numpy"))?;
+    let order = parse_action_order(args.action_order.as_deref().unwrap_or("upstream"))?;
+    for (given, flag) in [
+        (args.frames.is_some(), "--frames"),
+        (args.envs.is_some(), "--envs"),
+        (args.distribution_mode.is_some(), "--distribution-mode"),
+        (args.keep.is_some(), "--keep"),
+    ] {
+        if given {
+            return Err(bad_input(format!(
+                "{flag} applies to Procgen tasks; a MiniGrid run records --episodes"
+            )));
+        }
+    }
+    let episodes = match args.episodes {
+        None => return Err(bad_input("--episodes is required for MiniGrid tasks")),
+        Some(0) => return Err(bad_input("--episodes must be at least 1")),
+        Some(episodes) => episodes,
+    };
     let levels = match &args.levels {
         Some(text) => parse_levels(text)?,
-        None => 0..args.episodes,
+        None => 0..episodes,
     };
     if !(0.0..=1.0).contains(&args.epsilon) {
         return Err(bad_input(format!(
@@ -113,8 +157,8 @@ pub fn run(args: &GenerateArgs) -> anyhow::Result<()> {
     let mut skipped: Vec<serde_json::Value> = Vec::new();
     let (mut successes, mut return_sum, mut random_actions) = (0u64, 0f64, 0u64);
     let mut attempt = 0u64;
-    let _bar = crate::cmd::progress::start("generate", args.episodes, "episodes");
-    while (writer.num_episodes() as u64) < args.episodes {
+    let _bar = crate::cmd::progress::start("generate", episodes, "episodes");
+    while (writer.num_episodes() as u64) < episodes {
         if skipped.len() as u64 >= level_count {
             anyhow::bail!(
                 "the bot found no plan on {} levels; giving up (first: {})",
