@@ -113,7 +113,7 @@ pub fn run(args: &VerifyArgs) -> anyhow::Result<()> {
 
 /// How a file's episodes are replayed.
 enum Replayer {
-    MiniGrid(MiniGridEnv),
+    MiniGrid(Box<MiniGridEnv>),
     Procgen(ProcgenOptions),
 }
 
@@ -122,7 +122,9 @@ impl Replayer {
     fn new(file: &str, metadata: &DatasetMetadata) -> anyhow::Result<Replayer> {
         if !metadata.env_id.starts_with("procgen:") {
             let (task, rng, order) = replay_settings(file, metadata)?;
-            return Ok(Replayer::MiniGrid(MiniGridEnv::new(task, rng, order)));
+            return Ok(Replayer::MiniGrid(Box::new(MiniGridEnv::new(
+                task, rng, order,
+            ))));
         }
         let game = Game::from_task_id(&metadata.env_id).map_err(|e| {
             bad_input(format!(
