@@ -6,13 +6,18 @@
 //!   return_mean100 first reaches `--target-return`;
 //! - PPO only on MN12S10 (`configs/ppo-mn12s10.toml`) with each of `--actors` actor
 //!   counts x `--envs` envs, for `--frames`;
-//! - the PyTorch loop on the same two tasks for `--torch-frames` (it is ~20x slower).
+//! - the PyTorch loop on the same two tasks for `--torch-frames` (it is ~20x slower);
+//! - or, with `--procgen GAME`, only the Procgen job instead (`procgen.rs`): `headstart
+//!   train configs/ppo-GAME.toml` with 2 actors x 32 envs against
+//!   `benches/train_torch_procgen.py` with the same 64 envs in one vector env, both for
+//!   `--procgen-frames`.
 //!
 //! Each run is a real `headstart train` process tree (or a Python process) with its own run
 //! folder under `--out`; curves of ours against torch go to `--out/curves-*.png`. Prints one
 //! JSON object with every row and the ratios. fps is measured over the online phase (first
 //! to last update row), so start-up and BC pre-training do not count; `e2e_fps` includes them.
 
+mod procgen;
 mod runs;
 mod stats;
 pub(crate) use stats::load_average;
@@ -24,7 +29,8 @@ use clap::Args;
 use serde_json::{Value, json};
 
 use super::{bad_input, progress};
-use runs::{finish_pair, run_ours, run_torch};
+use procgen::ProcgenGame;
+use runs::{TorchJob, finish_pair, run_ours, run_torch};
 use stats::summarize;
 
 /// The PPO-only MN12S10 config (the paper's 1-env config; the bench overrides the actors).
@@ -76,6 +82,26 @@ pub struct TrainBenchArgs {
     /// `summary` gives the medians over rounds, since one run of either side is noisy.
     #[arg(long, default_value_t = 1)]
     pub rounds: usize,
+    /// torch's threads in the PyTorch loop [default: 1 for MiniGrid (its minibatches are
+    /// small), 2 for Procgen (both cores, as our learner)].
+    #[arg(long)]
+    pub torch_threads: Option<usize>,
+    /// Run the Procgen job instead of the MiniGrid ones: PPO only on GAME (200 training
+    /// levels, easy), `configs/ppo-GAME.toml` against `--procgen-script`.
+    #[arg(long, value_name = "GAME")]
+    pub procgen: Option<ProcgenGame>,
+    /// Frames per Procgen run, both sides (rounded up to whole 16,384-frame updates).
+    #[arg(long, default_value_t = 32_768)]
+    pub procgen_frames: u64,
+    /// Actor processes of our Procgen run.
+    #[arg(long, default_value_t = 2)]
+    pub procgen_actors: usize,
+    /// Envs per actor of our Procgen run; the torch loop steps actors x envs in one vector env.
+    #[arg(long, default_value_t = 32)]
+    pub procgen_envs: usize,
+    /// The PyTorch Procgen loop.
+    #[arg(long, default_value = "benches/train_torch_procgen.py")]
+    pub procgen_script: PathBuf,
 }
 
 pub fn bench(args: TrainBenchArgs) -> anyhow::Result<()> {
@@ -86,9 +112,12 @@ pub fn bench(args: TrainBenchArgs) -> anyhow::Result<()> {
     let mut ratios = Vec::new();
     let mut curves = Vec::new();
     // Processes per round: ours and torch on the default job, torch MN12S10 once, ours per
-    // actor count.
+    // actor count; or ours and torch on Procgen.
     let torch = usize::from(!args.skip_torch);
-    let per_round = usize::from(!args.skip_default) * (1 + torch) + torch + args.actors.len();
+    let per_round = match args.procgen {
+        Some(_) => 1 + torch,
+        None => usize::from(!args.skip_default) * (1 + torch) + torch + args.actors.len(),
+    };
     let _bar = progress::start("bench train", (per_round * args.rounds) as u64, "runs");
     for round in 0..args.rounds {
         let out = if args.rounds == 1 {
@@ -102,7 +131,12 @@ pub fn bench(args: TrainBenchArgs) -> anyhow::Result<()> {
         };
         let first_row = rows.len();
         let first_ratio = ratios.len();
-        one_round(&exe, &round_args, &mut rows, &mut ratios, &mut curves)?;
+        match args.procgen {
+            Some(game) => {
+                procgen::round(&exe, &round_args, game, &mut rows, &mut ratios, &mut curves)?
+            }
+            None => one_round(&exe, &round_args, &mut rows, &mut ratios, &mut curves)?,
+        }
         for item in rows[first_row..]
             .iter_mut()
             .chain(&mut ratios[first_ratio..])
@@ -113,6 +147,7 @@ pub fn bench(args: TrainBenchArgs) -> anyhow::Result<()> {
 
     let out = json!({
         "bench": "train",
+        "job": args.procgen.map_or("minigrid".to_owned(), |g| format!("procgen:{}", g.name())),
         "load_average_before": load_before,
         "load_average_after": load_average(),
         "cores": std::thread::available_parallelism().map(|n| n.get()).ok(),
@@ -149,7 +184,8 @@ fn one_round(
                 format!("learner.total_frames={}", args.frames),
                 format!("learner.pretrain_steps={}", args.pretrain_steps),
             ],
-            json!({"task": "O1Dlhb", "mode": "default", "actors": 2, "envs": 8}),
+            json!({"task": "O1Dlhb", "mode": "default", "actors": 2, "envs": 8,
+                   "target_return": args.target_return}),
         )?;
         let torch = (!args.skip_torch)
             .then(|| {
@@ -160,7 +196,10 @@ fn one_round(
                     args.pretrain_steps.to_string(),
                 ];
                 extra.extend(["--target-return".into(), args.target_return.to_string()]);
-                run_torch(args, "torch-o1dlhb", "O1Dlhb", "default", &extra)
+                run_torch(
+                    args,
+                    minigrid_torch_job(args, "torch-o1dlhb", "O1Dlhb", "default", extra),
+                )
             })
             .transpose()?;
         if let Some(torch) = &torch {
@@ -172,6 +211,7 @@ fn one_round(
             "o1dlhb",
             ours,
             torch.as_ref(),
+            MINIGRID_TORCH_LEGEND,
             rows,
             ratios,
             curves,
@@ -183,13 +223,14 @@ fn one_round(
         .with_context(|| format!("writing {}", config.display()))?;
     let torch_mn = (!args.skip_torch)
         .then(|| {
-            run_torch(
+            let job = minigrid_torch_job(
                 args,
                 "torch-mn12s10-ppo",
                 "MN12S10",
                 "ppo",
-                &["--ppo-only".into()],
-            )
+                vec!["--ppo-only".into()],
+            );
+            run_torch(args, job)
         })
         .transpose()?;
     if let Some(torch) = &torch_mn {
@@ -207,7 +248,8 @@ fn one_round(
                 format!("actors.count={count}"),
                 format!("actors.envs={}", args.envs),
             ],
-            json!({"task": "MN12S10", "mode": "ppo", "actors": count, "envs": args.envs}),
+            json!({"task": "MN12S10", "mode": "ppo", "actors": count, "envs": args.envs,
+                   "target_return": args.target_return}),
         )?;
         finish_pair(
             args,
@@ -215,6 +257,7 @@ fn one_round(
             &format!("mn12s10-a{count}"),
             ours,
             torch_mn.as_ref(),
+            MINIGRID_TORCH_LEGEND,
             rows,
             ratios,
             curves,
@@ -224,12 +267,49 @@ fn one_round(
     Ok(())
 }
 
-fn check(args: &TrainBenchArgs) -> anyhow::Result<()> {
-    if args.frames == 0 || args.torch_frames == 0 {
-        return Err(bad_input("--frames and --torch-frames must be at least 1"));
+/// The MiniGrid loop's legend in the charts.
+const MINIGRID_TORCH_LEGEND: &str = "torch loop (1 env)";
+
+/// `benches/train_torch.py --task T --frames N EXTRA` (1 env), one thread unless
+/// `--torch-threads` says otherwise.
+fn minigrid_torch_job<'a>(
+    args: &'a TrainBenchArgs,
+    name: &'a str,
+    task: &str,
+    mode: &str,
+    extra: Vec<String>,
+) -> TorchJob<'a> {
+    let mut argv = vec![
+        "--task".to_owned(),
+        task.to_owned(),
+        "--frames".to_owned(),
+        args.torch_frames.to_string(),
+    ];
+    argv.extend(extra);
+    TorchJob {
+        name,
+        script: &args.torch_script,
+        argv,
+        threads: args.torch_threads.unwrap_or(1),
+        labels: json!({"task": task, "mode": mode, "actors": 1, "envs": 1,
+                       "target_return": args.target_return}),
     }
+}
+
+fn check(args: &TrainBenchArgs) -> anyhow::Result<()> {
     if args.rounds == 0 {
         return Err(bad_input("--rounds must be at least 1"));
+    }
+    if args.torch_threads == Some(0) {
+        return Err(bad_input("--torch-threads must be at least 1"));
+    }
+    if args.procgen.is_some() {
+        // The MiniGrid flags do not apply; the Procgen job has its own.
+        procgen::check(args)?;
+        return check_torch_files(args, &args.procgen_script, "--procgen-script");
+    }
+    if args.frames == 0 || args.torch_frames == 0 {
+        return Err(bad_input("--frames and --torch-frames must be at least 1"));
     }
     if args.actors.is_empty() || args.actors.contains(&0) {
         return Err(bad_input("--actors: give actor counts of at least 1"));
@@ -253,19 +333,25 @@ fn check(args: &TrainBenchArgs) -> anyhow::Result<()> {
             "{DEFAULT_DEMOS}: not found (run from the repository root, or pass --skip-default)"
         )));
     }
-    if !args.skip_torch {
-        if !args.torch_python.is_file() {
-            return Err(bad_input(format!(
-                "--torch-python {}: not found (benches/learner_setup.sh creates it; or --skip-torch)",
-                args.torch_python.display()
-            )));
-        }
-        if !args.torch_script.is_file() {
-            return Err(bad_input(format!(
-                "--torch-script {}: not found (run from the repository root)",
-                args.torch_script.display()
-            )));
-        }
+    check_torch_files(args, &args.torch_script, "--torch-script")
+}
+
+/// Unless `--skip-torch`: the Python and the torch loop `script` (given by `flag`) exist.
+fn check_torch_files(args: &TrainBenchArgs, script: &Path, flag: &str) -> anyhow::Result<()> {
+    if args.skip_torch {
+        return Ok(());
+    }
+    if !args.torch_python.is_file() {
+        return Err(bad_input(format!(
+            "--torch-python {}: not found (benches/learner_setup.sh creates it; or --skip-torch)",
+            args.torch_python.display()
+        )));
+    }
+    if !script.is_file() {
+        return Err(bad_input(format!(
+            "{flag} {}: not found (run from the repository root)",
+            script.display()
+        )));
     }
     Ok(())
 }

@@ -20,6 +20,8 @@ pub(super) struct RunRow {
 }
 
 /// `headstart train [config] overrides --target-return <never>` in its own run folder.
+/// `labels` go into the row; their `target_return` (a number or null) is the return whose
+/// first crossing the row reports.
 pub(super) fn run_ours(
     exe: &Path,
     args: &TrainBenchArgs,
@@ -44,7 +46,7 @@ pub(super) fn run_ours(
     let stopped = last_json_line(&output.stdout, "event", "stopped")
         .with_context(|| format!("{name}: `headstart train` printed no `stopped` line"))?;
     let series = read_series(&run_dir.join("metrics.jsonl"))?;
-    let mut row = measure(&series, args.target_return);
+    let mut row = measure(&series, labels["target_return"].as_f64());
     merge(&mut row, labels);
     merge(
         &mut row,
@@ -88,40 +90,45 @@ fn run_logged(
     Ok((output, command_s))
 }
 
-/// `python benches/train_torch.py --task T --frames N ...`, torch on one thread.
-pub(super) fn run_torch(
-    args: &TrainBenchArgs,
-    name: &str,
-    task: &str,
-    mode: &str,
-    extra: &[String],
-) -> anyhow::Result<RunRow> {
-    let run_dir = args.out.join(name);
+/// One run of a PyTorch loop: `python SCRIPT ARGV --threads N --run-dir RUN_DIR`.
+pub(super) struct TorchJob<'a> {
+    /// The run folder's name under `--out`.
+    pub(super) name: &'a str,
+    pub(super) script: &'a Path,
+    /// The script's own arguments (task, frames, ...).
+    pub(super) argv: Vec<String>,
+    /// torch's threads (and OMP's and MKL's).
+    pub(super) threads: usize,
+    /// Merged into the row (task, mode, actors, envs).
+    pub(super) labels: Value,
+}
+
+/// Runs `job` with `--torch-python`; its row from the run's metrics.jsonl and summary line.
+pub(super) fn run_torch(args: &TrainBenchArgs, job: TorchJob) -> anyhow::Result<RunRow> {
+    let run_dir = args.out.join(job.name);
+    let threads = job.threads.to_string();
     let mut command = Command::new(&args.torch_python);
     command
-        .arg(&args.torch_script)
-        .args(["--task", task, "--frames"])
-        .arg(args.torch_frames.to_string())
-        .args(["--threads", "1", "--run-dir"])
+        .arg(job.script)
+        .args(&job.argv)
+        .args(["--threads", &threads, "--run-dir"])
         .arg(&run_dir)
-        .args(extra)
-        .env("OMP_NUM_THREADS", "1")
-        .env("MKL_NUM_THREADS", "1");
-    let what = args.torch_script.display().to_string();
-    let (output, command_s) = run_logged(command, args, name, &what)?;
+        .env("OMP_NUM_THREADS", &threads)
+        .env("MKL_NUM_THREADS", &threads);
+    let what = job.script.display().to_string();
+    let (output, command_s) = run_logged(command, args, job.name, &what)?;
     let summary = last_json_line(&output.stdout, "bench", "train")
-        .with_context(|| format!("{name}: the torch loop printed no summary line"))?;
+        .with_context(|| format!("{}: the torch loop printed no summary line", job.name))?;
     let series = read_series(&run_dir.join("metrics.jsonl"))?;
-    let mut row = measure(&series, args.target_return);
+    let target = job.labels["target_return"].as_f64();
+    let mut row = measure(&series, target);
+    merge(&mut row, job.labels);
     merge(
         &mut row,
         json!({
             "impl": "torch",
             "framework": summary["framework"],
-            "task": task,
-            "mode": mode,
-            "actors": 1,
-            "envs": 1,
+            "threads": job.threads,
             "command_s": command_s,
             "phase_s": summary["phase_s"],
             "run_dir": run_dir.display().to_string(),
@@ -139,6 +146,7 @@ pub(super) fn finish_pair(
     file_stem: &str,
     ours: RunRow,
     torch: Option<&RunRow>,
+    torch_legend: &str,
     rows: &mut Vec<Value>,
     ratios: &mut Vec<Value>,
     curves: &mut Vec<String>,
@@ -151,7 +159,7 @@ pub(super) fn finish_pair(
     ));
     rows.push(ours.row);
     if let Some(torch) = torch {
-        series.push(plot::Series::read(&torch.run_dir, "torch loop (1 env)")?);
+        series.push(plot::Series::read(&torch.run_dir, torch_legend)?);
     }
     for axis in [XAxis::Frames, XAxis::Wall] {
         let path = args

@@ -84,8 +84,9 @@ pub(super) fn read_series(path: &Path) -> anyhow::Result<Vec<(f64, f64, Option<f
     Ok(out)
 }
 
-/// Throughput and sample efficiency of one run from its metrics rows.
-pub(super) fn measure(series: &[(f64, f64, Option<f64>)], target: f64) -> Value {
+/// Throughput and sample efficiency of one run from its metrics rows; `target`: the return
+/// whose first crossing is reported (none: the time and frames to target are null).
+pub(super) fn measure(series: &[(f64, f64, Option<f64>)], target: Option<f64>) -> Value {
     let first = series[0];
     let last = series[series.len() - 1];
     // Online fps: frames after the first update over the time after it, so that process
@@ -94,7 +95,7 @@ pub(super) fn measure(series: &[(f64, f64, Option<f64>)], target: f64) -> Value 
         (series.len() > 1 && last.1 > first.1).then(|| (last.0 - first.0) / (last.1 - first.1));
     let reached = series
         .iter()
-        .find(|(_, _, r)| r.is_some_and(|r| r >= target));
+        .find(|(_, _, r)| target.is_some_and(|t| r.is_some_and(|r| r >= t)));
     json!({
         "frames": last.0,
         "updates": series.len(),
