@@ -156,9 +156,10 @@ impl Service<'_> {
                         .with_context(|| format!("clearing {}", dir.display()))?;
                 }
             }
-            std::fs::write(&resolved_path, &resolved_toml)
-                .with_context(|| format!("writing {}", resolved_path.display()))?;
         }
+        // Also on a resume: the transport comment names this launch's shm uplink.
+        std::fs::write(&resolved_path, &resolved_toml)
+            .with_context(|| format!("writing {}", resolved_path.display()))?;
         let tls = self.tls.plan(&run_dir)?;
         let title = resolved.config.name.clone();
         let launch = supervise::Launch {

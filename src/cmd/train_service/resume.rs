@@ -17,7 +17,8 @@ pub fn resumable(run_dir: &Path) -> bool {
 }
 
 /// Checks that `run_dir` holds a run of this very config (`resolved_toml`, as the first
-/// launch wrote it to `config.toml`) with a learner checkpoint; a clear error otherwise.
+/// launch wrote it to `config.toml`, its transport comment aside: the shm uplink's name is
+/// new each launch) with a learner checkpoint; a clear error otherwise.
 pub fn check(run_dir: &Path, resolved_toml: &str) -> anyhow::Result<()> {
     let place = run_dir.display();
     if !resumable(run_dir) {
@@ -33,7 +34,7 @@ pub fn check(run_dir: &Path, resolved_toml: &str) -> anyhow::Result<()> {
             saved_path.display()
         ))
     })?;
-    if saved != resolved_toml {
+    if without_transport(&saved) != without_transport(resolved_toml) {
         return Err(bad_input(format!(
             "--resume: {} was written for another config or other overrides; resume with \
              the same ones, or start a new run dir",
@@ -41,4 +42,13 @@ pub fn check(run_dir: &Path, resolved_toml: &str) -> anyhow::Result<()> {
         )));
     }
     Ok(())
+}
+
+/// A run dir's `config.toml` without its first line, the transport comment
+/// (`resolve::resolved_toml`).
+fn without_transport(toml: &str) -> &str {
+    match toml.strip_prefix("# transport = ") {
+        Some(rest) => rest.split_once('\n').map_or("", |(_, config)| config),
+        None => toml,
+    }
 }

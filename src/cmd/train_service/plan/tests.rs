@@ -120,7 +120,17 @@ fn every_shipped_config_reaches_every_role_unchanged() {
                     (table.tie_break, config.actors.seed)
                 );
             }
-            None => assert_eq!(server.demos, DemosConfig::default(), "{at}"),
+            // No BC reads a table (PPO only): it keeps no episode and counts nothing.
+            None => assert_eq!(
+                server.demos,
+                DemosConfig {
+                    capacity: 1,
+                    w1: 0.0,
+                    w2: 0.0,
+                    ..DemosConfig::default()
+                },
+                "{at}"
+            ),
         }
         // The learner.
         let Command::Learner(args) = parsed(&learner_args(config, grpc)) else {
@@ -226,23 +236,6 @@ fn every_shipped_config_reaches_every_role_unchanged() {
                 (args.file.as_path(), args.trajectories),
                 (dataset, trajectories)
             );
-        }
-    }
-}
-
-/// A run whose BC reads no table (PPO only) gets a server table that keeps no episode and
-/// counts no observation; a run with BC gets its own table's settings.
-#[test]
-fn a_ppo_only_run_keeps_no_table() {
-    for (path, config) in shipped_configs() {
-        let demos = server_config(&config).demos;
-        match config.table() {
-            None => assert!(
-                demos.capacity == 1 && demos.w1 == 0.0 && demos.w2 == 0.0,
-                "{}",
-                path.display()
-            ),
-            Some(table) => assert_eq!(demos.capacity, table.capacity, "{}", path.display()),
         }
     }
 }
