@@ -413,7 +413,9 @@ impl RunConfig {
         } else {
             7 * 7 * 3 // MiniGrid: the agent's 7x7 view, 3 codes a cell
         };
-        let batch_bytes = learner.steps_per_update * (obs_bytes + ROLLOUT_STEP_BYTES);
+        let batch_bytes = learner
+            .steps_per_update
+            .saturating_mul(obs_bytes + ROLLOUT_STEP_BYTES);
         if batch_bytes > headstart_proto::MAX_MESSAGE_BYTES {
             return Err(format!(
                 "learner.steps_per_update {}: a batch of {} MB exceeds the {} MB a message \

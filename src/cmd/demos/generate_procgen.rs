@@ -133,12 +133,16 @@ impl ProcgenRun {
                 levels.start, levels.end
             )));
         }
+        let frames = frames
+            .div_ceil(envs as u64)
+            .checked_mul(envs as u64)
+            .ok_or_else(|| bad_input(format!("--frames {frames}: too many to count")))?;
         let run = ProcgenRun {
             game,
             mode,
             levels,
             envs,
-            frames: frames.div_ceil(envs as u64) * envs as u64,
+            frames,
             seed: args.seed,
             keep: args.keep.unwrap_or(KeepRule::OnePerLevel),
         };
