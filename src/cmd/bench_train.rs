@@ -8,7 +8,8 @@
 //!   counts x `--envs` envs, for `--frames`;
 //! - the PyTorch loop on the same two tasks for `--torch-frames` (it is ~20x slower);
 //! - or, with `--procgen GAME`, only the Procgen job instead (`procgen.rs`): `headstart
-//!   train configs/ppo-GAME.toml` with 2 actors x 32 envs against
+//!   train` on the game's PPO config (`configs/ppo-ninja.toml`, `configs/ppo-climber.toml`)
+//!   with 2 actors x 32 envs against
 //!   `benches/train_torch_procgen.py` with the same 64 envs in one vector env, both for
 //!   `--procgen-frames`.
 //!
@@ -87,7 +88,8 @@ pub struct TrainBenchArgs {
     #[arg(long)]
     pub torch_threads: Option<usize>,
     /// Run the Procgen job instead of the MiniGrid ones: PPO only on GAME (200 training
-    /// levels, easy), `configs/ppo-GAME.toml` against `--procgen-script`.
+    /// levels, easy), its PPO config (`configs/ppo-ninja.toml`, `configs/ppo-climber.toml`)
+    /// against `--procgen-script`.
     #[arg(long, value_name = "GAME")]
     pub procgen: Option<ProcgenGame>,
     /// Frames per Procgen run, both sides (rounded up to whole 16,384-frame updates).

@@ -1,5 +1,5 @@
 //! The Procgen job of `headstart bench train --procgen GAME`: PPO only on GAME (200 training
-//! levels, easy), ours as `headstart train configs/ppo-GAME.toml` with `--procgen-actors`
+//! levels, easy), ours as `headstart train` on the game's PPO config (`configs/ppo-ninja.toml`, `configs/ppo-climber.toml`) with `--procgen-actors`
 //! actor processes x `--procgen-envs` envs, torch as `benches/train_torch_procgen.py` with
 //! the same number of envs in one vector env, both for the same whole updates of 16,384
 //! frames. Our evaluator is off (`actors.eval_episodes=0`): the torch loop evaluates
@@ -54,7 +54,7 @@ pub(super) fn total_frames(args: &TrainBenchArgs, game: ProcgenGame) -> u64 {
     args.procgen_frames.div_ceil(per_update) * per_update
 }
 
-/// Our run's overrides of `configs/ppo-GAME.toml`.
+/// Our run's overrides of the game's PPO config (`configs/ppo-ninja.toml`, `configs/ppo-climber.toml`).
 pub(super) fn overrides(args: &TrainBenchArgs, game: ProcgenGame) -> Vec<String> {
     vec![
         format!("learner.total_frames={}", total_frames(args, game)),
