@@ -14,7 +14,7 @@
 //! time limit x 12 KiB: 64 x 1,000 x 12 KiB = 786 MiB for Ninja), the table only the kept
 //! episode of each level (compressed beyond `--obs-memory-budget-mb`).
 
-use std::collections::BTreeMap;
+use std::collections::BTreeSet;
 use std::ops::Range;
 use std::time::Instant;
 
@@ -308,11 +308,16 @@ impl RandomPlay {
     }
 }
 
-/// What the run saw of one level.
-#[derive(Default)]
-struct LevelTally {
-    episodes: u64,
-    successes: u64,
+/// Writes one episode to the dataset.
+fn write(writer: &mut DatasetWriter, episode: &Episode) -> anyhow::Result<()> {
+    writer
+        .write_episode(EpisodeRef {
+            level_seed: episode.level_seed,
+            obs: &episode.observations,
+            actions: &episode.actions,
+            rewards: &episode.rewards,
+        })
+        .map_err(dataset_error)
 }
 
 pub fn run(args: &GenerateArgs, game: Game) -> anyhow::Result<()> {
@@ -333,7 +338,8 @@ pub fn run(args: &GenerateArgs, game: Game) -> anyhow::Result<()> {
     });
     let envs = run.envs as u64;
     let steps = run.frames / envs;
-    let mut levels: BTreeMap<u64, LevelTally> = BTreeMap::new();
+    // Levels an episode ended on, and those with a successful one.
+    let (mut levels, mut solved) = (BTreeSet::new(), BTreeSet::new());
     let (mut episodes, mut successes, mut nonzero) = (0u64, 0u64, 0u64);
     let _bar = progress::start("generate", run.frames, "frames");
     // Off a terminal, about 50 progress lines over the run.
@@ -346,19 +352,13 @@ pub fn run(args: &GenerateArgs, game: Game) -> anyhow::Result<()> {
                 episodes += 1;
                 successes += u64::from(record.success);
                 nonzero += u64::from(record.episode_return > 0.0);
-                let level = levels.entry(record.level_seed).or_default();
-                level.episodes += 1;
-                level.successes += u64::from(record.success);
+                levels.insert(record.level_seed);
+                if record.success {
+                    solved.insert(record.level_seed);
+                }
                 match &mut table {
                     Some(_) => batch.push(episode),
-                    None => writer
-                        .write_episode(EpisodeRef {
-                            level_seed: episode.level_seed,
-                            obs: &episode.observations,
-                            actions: &episode.actions,
-                            rewards: &episode.rewards,
-                        })
-                        .map_err(dataset_error)?,
+                    None => write(&mut writer, &episode)?,
                 }
             }
             if let Some(table) = &mut table {
@@ -366,11 +366,11 @@ pub fn run(args: &GenerateArgs, game: Game) -> anyhow::Result<()> {
             }
         }
         let frames = step * envs;
-        let solved = levels.values().filter(|l| l.successes > 0).count();
         progress::set(
             frames,
             format!(
-                "{episodes} episodes, {solved} of {} levels solved",
+                "{episodes} episodes, {} of {} levels solved",
+                solved.len(),
                 levels.len()
             ),
         );
@@ -378,8 +378,9 @@ pub fn run(args: &GenerateArgs, game: Game) -> anyhow::Result<()> {
             let wall = started.elapsed().as_secs_f64();
             let rate = frames as f64 / wall.max(1e-9);
             progress::say(format!(
-                "[generate] {frames}/{} frames | {episodes} episodes | {solved} of {} levels solved | {rate:.0} frames/s | ETA {:.0} s",
+                "[generate] {frames}/{} frames | {episodes} episodes | {} of {} levels solved | {rate:.0} frames/s | ETA {:.0} s",
                 run.frames,
+                solved.len(),
                 levels.len(),
                 (run.frames - frames) as f64 / rate.max(1e-9),
             ));
@@ -393,15 +394,7 @@ pub fn run(args: &GenerateArgs, game: Game) -> anyhow::Result<()> {
         let mut held: Vec<_> = table.episodes().map(|(_, stored)| stored).collect();
         held.sort_by_key(|stored| stored.episode.level_seed);
         for stored in held {
-            let episode = DemoTable::export(stored);
-            writer
-                .write_episode(EpisodeRef {
-                    level_seed: episode.level_seed,
-                    obs: &episode.observations,
-                    actions: &episode.actions,
-                    rewards: &episode.rewards,
-                })
-                .map_err(dataset_error)?;
+            write(&mut writer, &DemoTable::export(stored))?;
         }
     }
     let rows = writer.num_steps() as u64;
@@ -437,7 +430,7 @@ pub fn run(args: &GenerateArgs, game: Game) -> anyhow::Result<()> {
             "episodes": episodes,
             "unfinished_episodes_dropped": unfinished,
             "levels_seen": levels.len(),
-            "levels_solved": levels.values().filter(|l| l.successes > 0).count(),
+            "levels_solved": solved.len(),
             "success_ratio": ratio(successes),
             "nonzero_return_ratio": ratio(nonzero),
             "episodes_kept": written.num_episodes,
