@@ -202,3 +202,38 @@ impl MetricsLog {
             })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn episode(level_seed: u64, episode_return: f64) -> EpisodeRecord {
+        EpisodeRecord {
+            env_index: 0,
+            level_seed,
+            episode_return,
+            length: 10,
+            success: episode_return > 0.0,
+            truncated: false,
+        }
+    }
+
+    /// A level counts once, only for a positive reward, and the two ways in (rollout steps,
+    /// finished episodes) agree on the same play.
+    #[test]
+    fn solved_levels_count_each_rewarded_level_once() {
+        let mut from_steps = SolvedLevels::default();
+        from_steps.observe_steps(
+            &[4, 4, 4, 7, 7, 9, 9],
+            &[0.0, 0.0, 10.0, 0.0, 0.0, 0.0, 10.0],
+        );
+        from_steps.observe_steps(&[4, 5], &[10.0, 0.0]);
+        assert_eq!(from_steps.len(), 2);
+        let mut from_episodes = SolvedLevels::default();
+        for (level, ret) in [(4, 10.0), (7, 0.0), (9, 10.0), (4, 10.0), (5, 0.0)] {
+            from_episodes.observe_episode(&episode(level, ret));
+        }
+        assert_eq!(from_episodes, from_steps);
+        assert!(SolvedLevels::default().is_empty());
+    }
+}
