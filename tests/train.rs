@@ -67,6 +67,11 @@ fn a_run_to_total_frames_leaves_its_folder_and_no_process() {
         assert_eq!(row["chunks"], 2, "{row}");
         assert!(row["actors_alive"].as_u64().unwrap() <= 2);
         assert!(row["demo_rows"].is_u64());
+        // Sync mode: the actors collected this batch with the very policy the update starts
+        // from, so the first minibatch's KL is float noise (candle's batched forward on the
+        // actors against the learner's fused one).
+        let behaviour_kl = row["behaviour_kl"].as_f64().unwrap();
+        assert!(behaviour_kl.abs() < 1e-5, "{row}");
         // A mean only over a full window of 100 finished episodes.
         let in_window = row["episodes_in_window"].as_u64().unwrap();
         assert_eq!(row["return_mean100"].is_f64(), in_window == 100, "{row}");

@@ -55,6 +55,10 @@ pub struct PpoStats {
     pub value_loss: f64,
     pub entropy: f64,
     pub approx_kl: f64,
+    /// Approx KL of the first minibatch before any step: the policy that collected the
+    /// rollout against the one this update starts from (float noise in sync mode, the policy
+    /// lag in async mode; anything larger means actors and learner disagree on the policy).
+    pub behaviour_kl: f64,
     pub clipfrac: f64,
     pub explained_variance: f64,
     /// Pre-clipping grad norm, mean over minibatches, per group in `spec.groups()` order.
@@ -297,6 +301,7 @@ impl Learner {
             value_loss: sums.value_loss / c,
             entropy: sums.entropy / c,
             approx_kl: sums.approx_kl / c,
+            behaviour_kl: steps.first().map_or(0.0, |(loss, _)| loss.approx_kl as f64),
             clipfrac: sums.clipfrac / c,
             explained_variance: explained_variance(&rollout.values, &returns),
             grad_norms: [sums.grad_norms[0] / c, sums.grad_norms[1] / c],

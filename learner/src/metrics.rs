@@ -86,6 +86,9 @@ pub struct UpdateRow {
     pub entropy: f64,
     #[serde(deserialize_with = "nullable")]
     pub approx_kl: f64,
+    /// [`crate::PpoStats::behaviour_kl`]; absent in rows written before the column existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub behaviour_kl: Option<f64>,
     #[serde(deserialize_with = "nullable")]
     pub clipfrac: f64,
     pub explained_variance: Option<f64>,

@@ -263,6 +263,7 @@ impl<E: VecEnv> SerialRun<E> {
             value_loss: stats.value_loss,
             entropy: stats.entropy,
             approx_kl: stats.approx_kl,
+            behaviour_kl: crate::metrics::finite(stats.behaviour_kl),
             clipfrac: stats.clipfrac,
             explained_variance: finite(stats.explained_variance),
             bc_loss,

@@ -179,6 +179,7 @@ impl EventWriter {
                     ("test/success", row.test_success),
                     ("loss/bc", row.bc_loss),
                     ("loss/explained_variance", row.explained_variance),
+                    ("loss/behaviour_kl", row.behaviour_kl),
                     ("train/intrinsic_mean", row.intrinsic_mean),
                 ] {
                     if let Some(value) = value {

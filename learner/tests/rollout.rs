@@ -100,3 +100,56 @@ fn stored_quantities_are_the_networks_and_timeouts_bootstrap_only_when_asked() {
         }
     }
 }
+
+/// Procgen Ninja, as a run plays it: the learner's initial weights published as bytes, an
+/// actor's inference network (candle's graph over the whole batch) rebuilt from them, a
+/// rollout of real frames, then a fused PPO update. Its first minibatch sees the policy
+/// that collected the rollout, so the KL there (`behaviour_kl`) is float noise; a larger
+/// one means actors and learner run different policies (weights, layout or scaling).
+#[test]
+fn procgen_actors_and_the_fused_learner_start_an_update_at_the_same_policy() {
+    use headstart_envs::procgen::{Game, ProcgenOptions, ProcgenVecEnv};
+    use headstart_learner::{Backend, BcConfig, Learner, LearnerConfig, PpoConfig};
+    use headstart_policy::decode_weights;
+
+    let mut learner = Learner::new(
+        LearnerConfig {
+            spec: ModelSpec::procgen(),
+            ppo: PpoConfig::procgen(),
+            bc: BcConfig {
+                batch_size: 8,
+                pretrain_steps: 0,
+                bc_batches: 0,
+            },
+            seed: 3,
+            backend: Backend::Fused,
+        },
+        &Device::Cpu,
+    )
+    .unwrap();
+    let loaded = decode_weights(&learner.weights_bytes().unwrap(), &Device::Cpu).unwrap();
+    let actor_net = Network::for_inference(&loaded.spec, &loaded.tensors, &Device::Cpu).unwrap();
+    let mut env = ProcgenVecEnv::new(ProcgenOptions {
+        num_levels: 200,
+        ..ProcgenOptions::new(Game::Ninja, 4)
+    })
+    .unwrap();
+    env.reset().unwrap();
+    let mut episodes = Vec::new();
+    let rollout = common::rollout_with_one_rng(
+        &mut env,
+        &actor_net,
+        32,
+        true,
+        &mut seeded_rng(3, 2),
+        &mut episodes,
+    )
+    .unwrap();
+    let stats = learner.ppo_update(&rollout).unwrap();
+    assert!(stats.behaviour_kl.abs() < 1e-5, "{stats:?}");
+    // Not vacuous: the update itself moved the policy away from the behaviour one.
+    assert!(
+        stats.approx_kl > 10.0 * stats.behaviour_kl.abs(),
+        "{stats:?}"
+    );
+}

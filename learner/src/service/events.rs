@@ -101,6 +101,7 @@ mod tests {
             value_loss: 0.5,
             entropy: 1.9,
             approx_kl: 0.01,
+            behaviour_kl: Some(0.0),
             clipfrac: 0.1,
             explained_variance: None,
             bc_loss: Some(1.2),

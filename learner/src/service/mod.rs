@@ -391,6 +391,7 @@ pub async fn run(
             value_loss: stats.value_loss,
             entropy: stats.entropy,
             approx_kl: stats.approx_kl,
+            behaviour_kl: crate::metrics::finite(stats.behaviour_kl),
             clipfrac: stats.clipfrac,
             explained_variance: crate::metrics::finite(stats.explained_variance),
             bc_loss,
