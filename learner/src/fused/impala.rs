@@ -3,15 +3,12 @@
 //! [`super::loss`], clipping and Adam of [`super::optim`]. One shared group (trunk and both
 //! heads), so one loss, one norm, one optimiser, as the candle path.
 
-use std::collections::HashMap;
-
-use candle_core::Tensor;
 use headstart_policy::ModelSpec;
 use headstart_policy::dense::Dense;
 use headstart_policy::host_impala::{HostImpala, ImpalaWork, layer};
 
 use super::loss::{self, PpoRowStats, PpoRows};
-use super::optim::{AdamMoments, adam_step, clip_grad_norm};
+use super::optim::{HostAdam, Slot, clip_grad_norm};
 use crate::adam::Adam;
 use crate::config::PpoConfig;
 use crate::error::LearnerError;
@@ -20,20 +17,17 @@ pub(crate) struct FusedImpala {
     net: HostImpala,
     work: ImpalaWork,
     grads: Vec<Dense>,
-    first_moment: Vec<Dense>,
-    second_moment: Vec<Dense>,
-    lr: f64,
-    eps: f64,
-    step: u64,
+    adam: HostAdam,
     /// The minibatch's observations, gathered; the gradients at the outputs.
     obs: Vec<u8>,
     d_logits: Vec<f32>,
     d_values: Vec<f32>,
 }
 
-/// The layers of `spec` filled from one tensor per parameter name.
-fn layers(spec: &ModelSpec, tensors: HashMap<String, Tensor>) -> Result<Vec<Dense>, LearnerError> {
-    Ok(HostImpala::from_tensors(spec, &tensors)?.layers)
+/// Where each IMPALA parameter name lives among the network's dense layers.
+fn slots(net: &HostImpala) -> impl Fn(&str) -> Option<Slot> {
+    let slots = layer::param_slots(net.stages());
+    move |name| slots.get(name).copied()
 }
 
 impl FusedImpala {
@@ -43,18 +37,14 @@ impl FusedImpala {
             .vars()
             .iter()
             .map(|(n, v)| (n.clone(), v.as_tensor().clone()));
+        // Built from the tensors so that every shape is checked against the spec.
         let net = HostImpala::from_tensors(spec, &vars.collect())?;
-        let first = adam.moments().map(|(n, m, _)| (n.to_owned(), m.clone()));
-        let second = adam.moments().map(|(n, _, v)| (n.to_owned(), v.clone()));
+        let adam = HostAdam::load(adam, net.layers.len(), &slots(&net), "an IMPALA")?;
         Ok(Self {
             grads: net.zero_grads(),
-            first_moment: layers(spec, first.collect())?,
-            second_moment: layers(spec, second.collect())?,
+            adam,
             net,
             work: ImpalaWork::new(true),
-            lr: adam.lr,
-            eps: adam.eps,
-            step: adam.step,
             obs: Vec::new(),
             d_logits: Vec::new(),
             d_values: Vec::new(),
@@ -63,38 +53,7 @@ impl FusedImpala {
 
     /// Writes parameters, moments and the step count back into the group's vars and Adam.
     pub(crate) fn store(&self, adam: &mut Adam) -> Result<(), LearnerError> {
-        let slots = layer::param_slots(self.net.stages());
-        let pick = |layers: &[Dense], name: &str| -> Result<Vec<f32>, LearnerError> {
-            let &(index, is_weight) = slots.get(name).ok_or_else(|| {
-                LearnerError::config("model", format!("`{name}` is not an IMPALA parameter"))
-            })?;
-            let d = &layers[index];
-            Ok(if is_weight {
-                d.weight.clone()
-            } else {
-                d.bias.clone()
-            })
-        };
-        let (mut first, mut second) = (Vec::new(), Vec::new());
-        for (name, var) in adam.vars() {
-            let (shape, device) = (var.shape().clone(), var.device());
-            var.set(&Tensor::from_vec(
-                pick(&self.net.layers, name)?,
-                shape.clone(),
-                device,
-            )?)?;
-            first.push(Tensor::from_vec(
-                pick(&self.first_moment, name)?,
-                shape.clone(),
-                device,
-            )?);
-            second.push(Tensor::from_vec(
-                pick(&self.second_moment, name)?,
-                shape,
-                device,
-            )?);
-        }
-        adam.restore(self.step, first, second)
+        self.adam.store(&self.net.layers, adam, &slots(&self.net))
     }
 
     /// Forward of the rows `indices` of the slot-major batch `obs`.
@@ -172,14 +131,7 @@ impl FusedImpala {
     }
 
     fn adam_step(&mut self) {
-        let moments = AdamMoments {
-            first: &mut self.first_moment,
-            second: &mut self.second_moment,
-            lr: self.lr,
-            eps: self.eps,
-            step: &mut self.step,
-        };
-        adam_step(&mut self.net.layers, &self.grads, moments);
+        self.adam.step(&mut self.net.layers, &self.grads);
     }
 }
 

@@ -5,7 +5,7 @@ use candle_core::Tensor;
 use headstart_policy::dense::Dense;
 use headstart_policy::host_mlp::{Activations, HostMlp, layer_part};
 
-use super::optim::{self, AdamMoments};
+use super::optim::{self, HostAdam};
 use crate::adam::Adam;
 use crate::error::LearnerError;
 
@@ -15,12 +15,7 @@ pub(crate) struct FusedMlp {
     net: HostMlp,
     /// fc1, fc2, head, shaped as the parameters.
     grads: [Dense; 3],
-    first_moment: [Dense; 3],
-    second_moment: [Dense; 3],
-    lr: f64,
-    eps: f64,
-    /// Adam steps taken (the `t` of the bias corrections).
-    step: u64,
+    adam: HostAdam,
     /// Backward-pass scratch: dL/dh2, then dL/dh1.
     dh2: Vec<f32>,
     dh1: Vec<f32>,
@@ -30,25 +25,8 @@ impl FusedMlp {
     /// Copies the parameters and moments of one optimiser group (its vars are one MLP's
     /// `*.fc1.*`, `*.fc2.*`, `*.head.*`).
     pub(crate) fn load(adam: &Adam) -> Result<Self, LearnerError> {
-        let empty = || std::array::from_fn::<Dense, 3, _>(|_| Dense::empty());
-        let (mut params, mut first_moment, mut second_moment) = (empty(), empty(), empty());
-        for ((name, var), (_, m, v)) in adam.vars().iter().zip(adam.moments()) {
-            let (layer, is_weight) = layer_part(name).ok_or_else(|| {
-                LearnerError::config("model", format!("`{name}` is not a MiniGrid MLP parameter"))
-            })?;
-            for (dst, t) in [
-                (&mut params[layer], var.as_tensor()),
-                (&mut first_moment[layer], m),
-                (&mut second_moment[layer], v),
-            ] {
-                let values = t.flatten_all()?.to_vec1::<f32>()?;
-                *(if is_weight {
-                    &mut dst.weight
-                } else {
-                    &mut dst.bias
-                }) = values;
-            }
-        }
+        let model = "a MiniGrid MLP";
+        let params = optim::load_params(adam, 3, &layer_part, model)?;
         for (layer, p) in params.iter().enumerate() {
             if p.bias.is_empty() || p.weight.len() % p.bias.len() != 0 {
                 return Err(LearnerError::config(
@@ -57,15 +35,12 @@ impl FusedMlp {
                 ));
             }
         }
-        let grads = std::array::from_fn(|i| Dense::zeros(params[i].inputs(), params[i].outputs()));
+        let layers: [Dense; 3] = params.try_into().expect("three layers");
+        let grads = std::array::from_fn(|i| Dense::zeros(layers[i].inputs(), layers[i].outputs()));
         Ok(Self {
-            net: HostMlp { layers: params },
+            net: HostMlp { layers },
             grads,
-            first_moment,
-            second_moment,
-            lr: adam.lr,
-            eps: adam.eps,
-            step: adam.step,
+            adam: HostAdam::load(adam, 3, &layer_part, model)?,
             dh2: Vec::new(),
             dh1: Vec::new(),
         })
@@ -73,36 +48,7 @@ impl FusedMlp {
 
     /// Writes parameters, moments and the step count back into the group's vars and Adam.
     pub(crate) fn store(&self, adam: &mut Adam) -> Result<(), LearnerError> {
-        let mut first = Vec::new();
-        let mut second = Vec::new();
-        for (name, var) in adam.vars() {
-            let (layer, is_weight) = layer_part(name).expect("checked by load");
-            let pick = |d: &Dense| {
-                if is_weight {
-                    d.weight.clone()
-                } else {
-                    d.bias.clone()
-                }
-            };
-            let shape = var.shape().clone();
-            let device = var.device();
-            var.set(&Tensor::from_vec(
-                pick(&self.net.layers[layer]),
-                shape.clone(),
-                device,
-            )?)?;
-            first.push(Tensor::from_vec(
-                pick(&self.first_moment[layer]),
-                shape.clone(),
-                device,
-            )?);
-            second.push(Tensor::from_vec(
-                pick(&self.second_moment[layer]),
-                shape,
-                device,
-            )?);
-        }
-        adam.restore(self.step, first, second)
+        self.adam.store(&self.net.layers, adam, &layer_part)
     }
 
     pub(crate) fn inputs(&self) -> usize {
@@ -134,16 +80,9 @@ impl FusedMlp {
         optim::clip_grad_norm(&mut self.grads, max_norm)
     }
 
-    /// One Adam step on every parameter ([`optim::adam_step`]).
+    /// One Adam step on every parameter ([`HostAdam::step`]).
     pub(crate) fn adam_step(&mut self) {
-        let moments = AdamMoments {
-            first: &mut self.first_moment,
-            second: &mut self.second_moment,
-            lr: self.lr,
-            eps: self.eps,
-            step: &mut self.step,
-        };
-        optim::adam_step(&mut self.net.layers, &self.grads, moments);
+        self.adam.step(&mut self.net.layers, &self.grads);
     }
 }
 
