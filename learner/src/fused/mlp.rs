@@ -1,7 +1,6 @@
 //! One `in -> hidden -> hidden -> out` tanh MLP on plain slices, with its gradients and Adam
 //! moments beside its parameters, so a whole PPO minibatch step runs without a tensor graph.
 
-use candle_core::Tensor;
 use headstart_policy::dense::Dense;
 use headstart_policy::host_mlp::{Activations, HostMlp, layer_part};
 

@@ -304,4 +304,6 @@ impl FusedNets {
 #[cfg(test)]
 mod impala_tests;
 #[cfg(test)]
+mod test_case;
+#[cfg(test)]
 mod tests;
