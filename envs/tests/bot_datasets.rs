@@ -251,14 +251,7 @@ fn imported_paper_buffer_verifies_with_the_right_returns() {
     )
     .unwrap();
     for episode in &buffer.episodes {
-        writer
-            .write_episode(EpisodeRef {
-                level_seed: episode.level_seed,
-                obs: &episode.obs,
-                actions: &episode.actions,
-                rewards: &episode.rewards,
-            })
-            .unwrap();
+        writer.write_episode(EpisodeRef::from(episode)).unwrap();
     }
     writer.finish().unwrap();
     assert_eq!(replay_all(&path), vec![]);

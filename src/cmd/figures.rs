@@ -23,7 +23,7 @@ use serde_json::Value;
 use super::bad_input;
 use draw::draw;
 use group::Group;
-use table::FIGURES;
+use table::{FIGURES, Metric};
 
 /// The figures named (all when empty) from `sweep`, as `out_dir/<figure>.png`; a figure with
 /// no finished run of its own configs (the PPO baseline aside) is left out. Returns (figure, png, configs drawn).
@@ -49,7 +49,7 @@ pub fn draw_figures(
     {
         let mut groups = Vec::new();
         for &(config, label) in figure.lines {
-            let group = Group::read(sweep, config)?;
+            let group = Group::read(sweep, config, figure.metric)?;
             if !group.seeds.is_empty() {
                 groups.push((group, label));
             }
@@ -62,7 +62,7 @@ pub fn draw_figures(
             continue;
         }
         let path = out_dir.join(format!("{}.png", figure.name));
-        draw(&groups, figure.title, figure.y_max, &path)?;
+        draw(&groups, figure, &path)?;
         drawn.push((figure.name.to_owned(), path, groups.len()));
     }
     Ok(drawn)
@@ -80,13 +80,13 @@ pub fn summaries(sweep: &Path) -> anyhow::Result<Vec<Value>> {
     configs.sort();
     let mut out = Vec::new();
     for config in configs {
-        let group = Group::read(sweep, &config)?;
+        let group = Group::read(sweep, &config, Metric::Return)?;
         if group.seeds.is_empty() {
             continue;
         }
         let threshold = FIGURES
             .iter()
-            .find(|f| f.lines.iter().any(|l| l.0 == config))
+            .find(|f| f.metric == Metric::Return && f.lines.iter().any(|l| l.0 == config))
             .map(|f| f.threshold)
             .unwrap_or(0.5);
         out.push(group.summary(threshold));

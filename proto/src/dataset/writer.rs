@@ -24,6 +24,42 @@ pub struct EpisodeRef<'a> {
     pub rewards: &'a [f32],
 }
 
+/// An episode read back from a dataset, written again as it was.
+impl<'a> From<&'a super::reader::Episode> for EpisodeRef<'a> {
+    fn from(episode: &'a super::reader::Episode) -> Self {
+        EpisodeRef {
+            level_seed: episode.level_seed,
+            obs: &episode.obs,
+            actions: &episode.actions,
+            rewards: &episode.rewards,
+        }
+    }
+}
+
+/// An episode imported from one of the paper's ranking buffers.
+impl<'a> From<&'a super::paper_buffer::PaperEpisode> for EpisodeRef<'a> {
+    fn from(episode: &'a super::paper_buffer::PaperEpisode) -> Self {
+        EpisodeRef {
+            level_seed: episode.level_seed,
+            obs: &episode.obs,
+            actions: &episode.actions,
+            rewards: &episode.rewards,
+        }
+    }
+}
+
+/// An episode as it arrives over the wire (an actor's, a client's submission).
+impl<'a> From<&'a crate::v1::Episode> for EpisodeRef<'a> {
+    fn from(episode: &'a crate::v1::Episode) -> Self {
+        EpisodeRef {
+            level_seed: episode.level_seed,
+            obs: &episode.observations,
+            actions: &episode.actions,
+            rewards: &episode.rewards,
+        }
+    }
+}
+
 /// Sizes of a finished dataset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct WrittenDataset {

@@ -181,12 +181,7 @@ fn write_dataset(
         .with_context(|| format!("creating {}", path.display()))?;
     for episode in episodes {
         writer
-            .write_episode(EpisodeRef {
-                level_seed: episode.level_seed,
-                obs: &episode.observations,
-                actions: &episode.actions,
-                rewards: &episode.rewards,
-            })
+            .write_episode(EpisodeRef::from(episode))
             .with_context(|| format!("writing {}", path.display()))?;
     }
     writer

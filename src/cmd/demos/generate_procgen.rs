@@ -311,12 +311,7 @@ impl RandomPlay {
 /// Writes one episode to the dataset.
 fn write(writer: &mut DatasetWriter, episode: &Episode) -> anyhow::Result<()> {
     writer
-        .write_episode(EpisodeRef {
-            level_seed: episode.level_seed,
-            obs: &episode.observations,
-            actions: &episode.actions,
-            rewards: &episode.rewards,
-        })
+        .write_episode(EpisodeRef::from(episode))
         .map_err(dataset_error)
 }
 

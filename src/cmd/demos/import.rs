@@ -58,12 +58,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<()> {
     let mut writer = DatasetWriter::create(&args.out, metadata).map_err(dataset_error)?;
     for episode in &buffer.episodes {
         writer
-            .write_episode(EpisodeRef {
-                level_seed: episode.level_seed,
-                obs: &episode.obs,
-                actions: &episode.actions,
-                rewards: &episode.rewards,
-            })
+            .write_episode(EpisodeRef::from(episode))
             .map_err(dataset_error)?;
     }
     let written = writer.finish().map_err(dataset_error)?;

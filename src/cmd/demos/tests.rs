@@ -165,14 +165,7 @@ fn demos_verify_fails_on_a_tampered_dataset() {
         if index == 1 {
             episode.actions[0] = (episode.actions[0] + 1) % 3;
         }
-        writer
-            .write_episode(EpisodeRef {
-                level_seed: episode.level_seed,
-                obs: &episode.obs,
-                actions: &episode.actions,
-                rewards: &episode.rewards,
-            })
-            .unwrap();
+        writer.write_episode(EpisodeRef::from(&episode)).unwrap();
     }
     writer.finish().unwrap();
     let error = verify(&bad).unwrap_err();
@@ -471,14 +464,7 @@ fn demos_procgen_random_one_per_level_is_deterministic_and_best() {
                 *action = (*action + 7) % NUM_ACTIONS as u8;
             }
         }
-        writer
-            .write_episode(EpisodeRef {
-                level_seed: episode.level_seed,
-                obs: &episode.obs,
-                actions: &episode.actions,
-                rewards: &episode.rewards,
-            })
-            .unwrap();
+        writer.write_episode(EpisodeRef::from(&episode)).unwrap();
     }
     writer.finish().unwrap();
     let error = verify(&tampered).unwrap_err();

@@ -6,15 +6,13 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use super::group::{Group, mean_std};
+use super::table::{Figure, Metric};
 use crate::cmd::plot::PALETTE;
 
-/// Mean lines with +- std bands and dashed BC-only levels, one colour per config.
-pub(super) fn draw(
-    groups: &[(Group, &str)],
-    title: &str,
-    y_max: f64,
-    path: &Path,
-) -> anyhow::Result<()> {
+/// Mean lines with +- std bands and (on a return figure) dashed BC-only levels, one colour
+/// per config.
+pub(super) fn draw(groups: &[(Group, &str)], figure: &Figure, path: &Path) -> anyhow::Result<()> {
+    let y_max = figure.y_max;
     let bands: Vec<Vec<(f64, f64, f64)>> = groups.iter().map(|(g, _)| g.band()).collect();
     let max_x = bands
         .iter()
@@ -23,7 +21,7 @@ pub(super) fn draw(
     let root = BitMapBackend::new(path, (900, 540)).into_drawing_area();
     root.fill(&WHITE).map_err(plot_error)?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
+        .caption(figure.title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(50)
@@ -32,7 +30,7 @@ pub(super) fn draw(
     chart
         .configure_mesh()
         .x_desc("frames (millions)")
-        .y_desc("return, last 100 episodes (mean +- std over seeds)")
+        .y_desc(figure.metric.axis_label())
         .draw()
         .map_err(plot_error)?;
     for (i, ((group, label), band)) in groups.iter().zip(&bands).enumerate() {
@@ -63,7 +61,7 @@ pub(super) fn draw(
                 PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
             });
         let bc_only: Vec<f64> = group.seeds.iter().filter_map(|s| s.bc_only).collect();
-        if !bc_only.is_empty() {
+        if figure.metric == Metric::Return && !bc_only.is_empty() {
             let (level, _) = mean_std(&bc_only);
             chart
                 .draw_series(DashedLineSeries::new(

@@ -7,12 +7,13 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use serde_json::{Value, json};
 
+use super::table::Metric;
 use crate::cmd::bad_input;
 
 /// One finished seed of one config.
 pub(super) struct SeedRun {
     seed: u64,
-    /// (frames, return_mean100) of every row with a full window.
+    /// (frames, value) of every row with a value in the group's [`Metric`] column.
     curve: Vec<(u64, f64)>,
     /// The BC-only evaluation on the training levels, when the run pre-trained.
     pub(super) bc_only: Option<f64>,
@@ -25,8 +26,9 @@ pub struct Group {
 }
 
 impl Group {
-    /// Reads `sweep/<config>/s*/`: the runs whose sweep marker says done.
-    pub fn read(sweep: &Path, config: &str) -> anyhow::Result<Group> {
+    /// Reads `sweep/<config>/s*/`, the runs whose sweep marker says done, each as its
+    /// `metric` column against frames.
+    pub fn read(sweep: &Path, config: &str, metric: Metric) -> anyhow::Result<Group> {
         let mut seeds = Vec::new();
         let dir = sweep.join(config);
         if let Ok(entries) = std::fs::read_dir(&dir) {
@@ -39,7 +41,8 @@ impl Group {
                 let Some(marker) = marker.filter(|m| m["status"] == "done") else {
                     continue;
                 };
-                seeds.push(read_seed(&run, marker["seed"].as_u64().unwrap_or(0))?);
+                let seed = marker["seed"].as_u64().unwrap_or(0);
+                seeds.push(read_seed(&run, seed, metric)?);
             }
         }
         seeds.sort_by_key(|s| s.seed);
@@ -66,7 +69,8 @@ impl Group {
             .collect()
     }
 
-    /// The numbers a claim quotes: final return, BC-only return, frames to `threshold`.
+    /// The numbers a claim quotes: final value (a return when the group was read for
+    /// [`Metric::Return`]), BC-only return, frames to `threshold`.
     pub fn summary(&self, threshold: f64) -> Value {
         let finals: Vec<f64> = self
             .seeds
@@ -106,7 +110,7 @@ impl Group {
 }
 
 /// A run's rows: its `metrics.jsonl`, or the archived `curve.jsonl.gz` (`sweep --archive`).
-fn read_seed(run: &Path, seed: u64) -> anyhow::Result<SeedRun> {
+fn read_seed(run: &Path, seed: u64, metric: Metric) -> anyhow::Result<SeedRun> {
     let mut metrics = run.join("metrics.jsonl");
     let text = if metrics.is_file() {
         std::fs::read_to_string(&metrics)
@@ -136,9 +140,9 @@ fn read_seed(run: &Path, seed: u64) -> anyhow::Result<SeedRun> {
         if let Some(ret) = row["pretrain_eval_return"].as_f64() {
             bc_only = Some(ret);
         }
-        if let (Some(frames), Some(ret)) = (row["frames"].as_u64(), row["return_mean100"].as_f64())
+        if let (Some(frames), Some(value)) = (row["frames"].as_u64(), row[metric.column()].as_f64())
         {
-            curve.push((frames, ret));
+            curve.push((frames, value));
         }
     }
     Ok(SeedRun {

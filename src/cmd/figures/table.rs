@@ -1,5 +1,33 @@
-//! The paper's figures: for each, the configs it compares with their legend labels, the
-//! return threshold its text quotes and the top of its return axis.
+//! The paper's figures: for each, the configs it compares with their legend labels, what
+//! its y axis shows, the threshold its text quotes and the top of its axis.
+
+/// What a figure's y axis shows, per seed and frame count.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Metric {
+    /// `return_mean100`: the full-window training return (rows before the window is full
+    /// have none).
+    Return,
+    /// `levels_solved`: distinct training levels with a positive-return episode so far (the
+    /// paper's "levels solved at least once"; every row has one).
+    LevelsSolved,
+}
+
+impl Metric {
+    /// The `metrics.jsonl` column it reads.
+    pub fn column(self) -> &'static str {
+        match self {
+            Metric::Return => "return_mean100",
+            Metric::LevelsSolved => "levels_solved",
+        }
+    }
+
+    pub fn axis_label(self) -> &'static str {
+        match self {
+            Metric::Return => "return, last 100 episodes (mean +- std over seeds)",
+            Metric::LevelsSolved => "training levels solved at least once (mean +- std over seeds)",
+        }
+    }
+}
 
 /// One of the paper's figures: which configs it compares, the threshold its text quotes.
 pub struct Figure {
@@ -9,8 +37,9 @@ pub struct Figure {
     pub lines: &'static [(&'static str, &'static str)],
     /// The return the paper's text times ("return 0.8 after ~0.6M frames").
     pub threshold: f64,
-    /// Top of the return axis: a MiniGrid return is at most 1, a Procgen Ninja return 10.
+    /// Top of the y axis: a MiniGrid return is at most 1, a Procgen Ninja return 10.
     pub y_max: f64,
+    pub metric: Metric,
 }
 
 /// The paper's figures, in its order (MiniGrid, then Procgen).
@@ -26,6 +55,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.5,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "pretrain3k-o1dlhb",
@@ -38,6 +68,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.8,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "pretrain3k-mn12s10",
@@ -50,6 +81,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.5,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "pretrain10k-o1dlhb",
@@ -62,6 +94,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.8,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "pretrain10k-mn12s10",
@@ -74,6 +107,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.5,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "pretrain-mn12s10-tmax480",
@@ -84,6 +118,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.5,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "concurrent-o1dlhb",
@@ -96,6 +131,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.8,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "concurrent-mn12s10",
@@ -108,6 +144,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.5,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "both-o1dlhb",
@@ -120,6 +157,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.8,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "both-mn12s10",
@@ -132,6 +170,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.5,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "lowdata-pretrain-o1dlhb",
@@ -145,6 +184,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.8,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "lowdata-pretrain-mn12s10",
@@ -158,6 +198,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.5,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "lowdata-concurrent-filled",
@@ -190,6 +231,7 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 0.5,
         y_max: 1.0,
+        metric: Metric::Return,
     },
     Figure {
         name: "buffer1ep-ninja",
@@ -200,5 +242,18 @@ pub const FIGURES: &[Figure] = &[
         ],
         threshold: 5.0,
         y_max: 10.0,
+        metric: Metric::Return,
+    },
+    Figure {
+        name: "buffer1ep-ninja-levels",
+        title: "Ninja, 200 levels: levels solved at least once",
+        lines: &[
+            ("buffer1ep-random-ninja", "PPO + IL, Buffer_1ep_random"),
+            ("ppo-ninja", "PPO only"),
+        ],
+        // The paper's PPO at 25M frames (Buffer_1ep: 192).
+        threshold: 150.0,
+        y_max: 200.0,
+        metric: Metric::LevelsSolved,
     },
 ];
