@@ -8,8 +8,8 @@
 //! `OUT.values.f32` (`[N]`), little-endian.
 
 use candle_core::Device;
-use headstart_learner::seeded_rng;
-use headstart_policy::{ModelSpec, Network, Params};
+use headstart_learner::{BcConfig, Learner, LearnerConfig, PpoConfig};
+use headstart_policy::{ModelSpec, Network};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -20,9 +20,23 @@ fn main() {
     let frames: usize = frames.parse().expect("N: a number of frames");
     let seed: u64 = seed.parse().expect("SEED: an integer");
     let spec = ModelSpec::procgen();
-    // The learner's init stream.
-    let params = Params::init(&spec, &mut seeded_rng(seed, 1), &Device::Cpu).expect("init");
-    let tensors = params.tensor_map();
+    // The weights a learner with this seed starts from, initialised by the learner itself.
+    let learner = Learner::new(
+        LearnerConfig {
+            spec: spec.clone(),
+            ppo: PpoConfig::procgen(),
+            bc: BcConfig {
+                batch_size: 256,
+                pretrain_steps: 0,
+                bc_batches: 0,
+            },
+            seed,
+            backend: Default::default(),
+        },
+        &Device::Cpu,
+    )
+    .expect("learner");
+    let tensors = learner.params().tensor_map();
     candle_core::safetensors::save(&tensors, format!("{out}.weights.safetensors"))
         .expect("writing the weights");
     let obs = std::fs::read(obs_path).expect("reading OBS_FILE");
