@@ -32,6 +32,10 @@ configs=(
   lowdata-pretrain-mn12s10-90-10traj lowdata-pretrain-mn12s10-90-20traj
   lowdata-pretrain-mn12s10-60-5traj
   ppo-mn7s8 ppo-o2dlh
+  lowdata-pretrain-mn7s8-90-2traj lowdata-pretrain-mn7s8-90-5traj
+  lowdata-pretrain-mn7s8-90-10traj lowdata-pretrain-mn7s8-90-20traj
+  lowdata-pretrain-o2dlh-90-2traj lowdata-pretrain-o2dlh-90-5traj
+  lowdata-pretrain-o2dlh-90-10traj lowdata-pretrain-o2dlh-90-20traj
 )
 paths=()
 for c in "${configs[@]}"; do paths+=("configs/$c.toml"); done

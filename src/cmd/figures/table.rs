@@ -201,6 +201,34 @@ pub const FIGURES: &[Figure] = &[
         metric: Metric::Return,
     },
     Figure {
+        name: "lowdata-pretrain-mn7s8",
+        title: "MN7S8 90%: pre-training on 2-20 trajectories",
+        lines: &[
+            ("lowdata-pretrain-mn7s8-90-2traj", "2 levels"),
+            ("lowdata-pretrain-mn7s8-90-5traj", "5 levels"),
+            ("lowdata-pretrain-mn7s8-90-10traj", "10 levels"),
+            ("lowdata-pretrain-mn7s8-90-20traj", "20 levels"),
+            ("ppo-mn7s8", "PPO only"),
+        ],
+        threshold: 0.5,
+        y_max: 1.0,
+        metric: Metric::Return,
+    },
+    Figure {
+        name: "lowdata-pretrain-o2dlh",
+        title: "O2Dlh 90%: pre-training on 2-20 trajectories",
+        lines: &[
+            ("lowdata-pretrain-o2dlh-90-2traj", "2 levels"),
+            ("lowdata-pretrain-o2dlh-90-5traj", "5 levels"),
+            ("lowdata-pretrain-o2dlh-90-10traj", "10 levels"),
+            ("lowdata-pretrain-o2dlh-90-20traj", "20 levels"),
+            ("ppo-o2dlh", "PPO only"),
+        ],
+        threshold: 0.8,
+        y_max: 1.0,
+        metric: Metric::Return,
+    },
+    Figure {
         name: "lowdata-concurrent-filled",
         title: "Concurrent IL on 1-2 trajectories: table filled vs almost empty",
         lines: &[
