@@ -26,12 +26,12 @@ configs=(
   lowdata-concurrent-o1dlhb-10-1traj-filled lowdata-concurrent-o1dlhb-10-1traj-almostempty
   lowdata-concurrent-mn12s10-90-2traj-filled lowdata-concurrent-mn12s10-90-2traj-almostempty
   lowdata-concurrent-mn12s10-10-2traj-filled lowdata-concurrent-mn12s10-10-2traj-almostempty
+  ppo-mn7s8 ppo-o2dlh
   lowdata-pretrain-o1dlhb-90-1traj lowdata-pretrain-o1dlhb-90-2traj lowdata-pretrain-o1dlhb-90-5traj
   lowdata-pretrain-o1dlhb-90-10traj lowdata-pretrain-o1dlhb-90-20traj
   lowdata-pretrain-mn12s10-90-2traj lowdata-pretrain-mn12s10-90-5traj
   lowdata-pretrain-mn12s10-90-10traj lowdata-pretrain-mn12s10-90-20traj
   lowdata-pretrain-mn12s10-60-5traj
-  ppo-mn7s8 ppo-o2dlh
   lowdata-pretrain-mn7s8-90-2traj lowdata-pretrain-mn7s8-90-5traj
   lowdata-pretrain-mn7s8-90-10traj lowdata-pretrain-mn7s8-90-20traj
   lowdata-pretrain-o2dlh-90-2traj lowdata-pretrain-o2dlh-90-5traj
