@@ -307,11 +307,17 @@ mod tests {
     fn resident_set_and_cpu_time_of_this_process_are_read() {
         assert!(resident_kb(std::process::id()).unwrap() > 0);
         assert_eq!(resident_kb(u32::MAX), None);
+        // Spin until the kernel has charged this process at least one clock tick. A fixed
+        // wall-clock spin is not enough on a loaded machine: a niced test process can be
+        // preempted for the whole spin and be charged nothing. The deadline only bounds a
+        // broken reader, which would read 0 forever.
         let spin = std::time::Instant::now();
-        while spin.elapsed() < Duration::from_millis(50) {
+        let mut charged = 0.0;
+        while charged == 0.0 && spin.elapsed() < Duration::from_secs(20) {
             std::hint::black_box(spin.elapsed());
+            charged = cpu_seconds(std::process::id()).unwrap();
         }
-        assert!(cpu_seconds(std::process::id()).unwrap() > 0.0);
+        assert!(charged > 0.0, "no CPU time read after 20 s of spinning");
         assert_eq!(cpu_seconds(u32::MAX), None);
     }
 }
