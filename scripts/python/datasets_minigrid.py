@@ -5,6 +5,12 @@
                                 of the paper's ranking-buffer .npy files (docs/METHOD.md 4):
                                 307 float64 columns, rows shuffled, the last episode cut to a
                                 partial one, as the paper's row-level truncation leaves them
+    o1dlhb-door-rows DATASET [EVAL_JSON]
+                                O1Dlhb only: which row of the room wall the locked door sits
+                                in (1-4), counted over the dataset's distinct levels and over
+                                training levels 0..9999; with the JSON of `headstart eval
+                                --json` on levels 0..N, the success rate per door row
+                                (docs/REPRODUCTION.md, "the bottom-row door")
 
 Levels come from the dataset's rng_backend: `numpy` is minigrid 3.2.0's own
 reset(seed=...); `gym021` is the paper's gym 0.21 seeding (sha512 of the seed -> MT19937
@@ -149,11 +155,60 @@ def paper_fixture(path: str, out: str) -> None:
     print(json.dumps({"out": out, "rows": len(matrix), "complete_episodes": len(all_episodes) - 1}))
 
 
+def door_row(env, rng_backend: str, seed: int) -> int:
+    reset(env, rng_backend, seed)
+    for x in range(env.grid.width):
+        for y in range(env.grid.height):
+            cell = env.grid.get(x, y)
+            if cell is not None and cell.type == "door":
+                return y
+    raise SystemExit(f"level {seed} has no door: not an O1Dlhb level")
+
+
+def o1dlhb_door_rows(path: str, eval_path: str | None) -> None:
+    levels, meta = [], None
+    for meta, _, seed, _, _, _ in episodes(path):
+        if seed not in levels:
+            levels.append(seed)
+    if meta is None or meta["env_id"] != "MiniGrid-ObstructedMaze-1Dlhb-v0":
+        raise SystemExit(f"{path}: not an O1Dlhb dataset")
+    env, backend = make_env(meta["env_id"]), meta["rng_backend"]
+    report = {
+        "dataset": path,
+        "dataset_levels": len(levels),
+        "dataset_levels_by_door_row": {},
+        "training_levels_by_door_row": {},
+    }
+    for seed in levels:
+        row = str(door_row(env, backend, seed))
+        report["dataset_levels_by_door_row"][row] = report["dataset_levels_by_door_row"].get(row, 0) + 1
+    rows_of_training_levels = [door_row(env, backend, seed) for seed in range(10_000)]
+    for row in rows_of_training_levels:
+        key = str(row)
+        report["training_levels_by_door_row"][key] = report["training_levels_by_door_row"].get(key, 0) + 1
+    if eval_path:
+        with open(eval_path) as handle:
+            per_level = json.load(handle)["per_level"]
+        success = {}
+        for level in per_level:
+            if not 0 <= level["level"] < 10_000:
+                raise SystemExit(f"{eval_path}: level {level['level']} is outside 0..9999")
+            row = str(rows_of_training_levels[level["level"]])
+            solved, total = success.get(row, (0.0, 0))
+            success[row] = (solved + level["success_rate"], total + 1)
+        report["eval_success_by_door_row"] = {
+            row: {"levels": total, "success_rate": solved / total} for row, (solved, total) in sorted(success.items())
+        }
+    print(json.dumps(report, sort_keys=True))
+
+
 if __name__ == "__main__":
     command = sys.argv[1] if len(sys.argv) > 1 else ""
     if command == "replay" and len(sys.argv) == 3:
         replay(sys.argv[2])
     elif command == "paper-fixture" and len(sys.argv) == 4:
         paper_fixture(sys.argv[2], sys.argv[3])
+    elif command == "o1dlhb-door-rows" and len(sys.argv) in (3, 4):
+        o1dlhb_door_rows(sys.argv[2], sys.argv[3] if len(sys.argv) == 4 else None)
     else:
         raise SystemExit(__doc__)
