@@ -36,6 +36,9 @@ configs=(
   lowdata-pretrain-mn7s8-90-10traj lowdata-pretrain-mn7s8-90-20traj
   lowdata-pretrain-o2dlh-90-2traj lowdata-pretrain-o2dlh-90-5traj
   lowdata-pretrain-o2dlh-90-10traj lowdata-pretrain-o2dlh-90-20traj
+  lowdata-pretrain-o1dlhb-10-5traj lowdata-pretrain-o1dlhb-10-20traj
+  lowdata-pretrain-mn12s10-10-5traj lowdata-pretrain-mn12s10-10-20traj
+  lowdata-pretrain-o1dlhb-90-5traj-doorrow4
 )
 paths=()
 for c in "${configs[@]}"; do paths+=("configs/$c.toml"); done

@@ -87,6 +87,10 @@ pub struct DemosSection {
     /// Low-data runs: one trajectory on each of the dataset's first N levels (Appendix B).
     #[serde(default)]
     pub trajectories: Option<usize>,
+    /// Low-data runs on chosen levels: one trajectory on each of these level seeds, instead
+    /// of the dataset's first N levels (`trajectories`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub levels: Option<Vec<u64>>,
     /// Capacity in (s,a) rows.
     #[serde(default = "default_capacity")]
     pub capacity: usize,
@@ -129,6 +133,7 @@ impl DemosSection {
         Self {
             dataset: None,
             trajectories: None,
+            levels: None,
             capacity: default_capacity(),
             rank: Rank::default(),
             fill: Fill::default(),
@@ -364,6 +369,21 @@ impl RunConfig {
             if demos.trajectories == Some(0) {
                 return Err("demos.trajectories: must be at least 1".into());
             }
+            if let Some(levels) = &demos.levels {
+                if demos.dataset.is_none() {
+                    return Err("demos.levels needs demos.dataset".into());
+                }
+                if demos.trajectories.is_some() {
+                    return Err("demos.levels and demos.trajectories: set one, not both".into());
+                }
+                if levels.is_empty() {
+                    return Err("demos.levels: name at least one level".into());
+                }
+                let mut seen = std::collections::HashSet::new();
+                if let Some(twice) = levels.iter().find(|&&level| !seen.insert(level)) {
+                    return Err(format!("demos.levels: level {twice} is listed twice"));
+                }
+            }
             if demos.capacity == 0 {
                 return Err("demos.capacity: must be at least 1".into());
             }
@@ -509,6 +529,17 @@ mod tests {
                 .unwrap_err()
                 .contains("demos.dataset")
         );
+        // Chosen levels: with a dataset, not beside `trajectories`, each level once.
+        let chosen = rapid.replace(
+            "[demos]",
+            "[demos]\ndataset = \"data/paper/O1Dlhb_90.safetensors\"\nlevels = [1094, 4906]",
+        );
+        let levels = RunConfig::parse(&chosen).unwrap().demos.unwrap().levels;
+        assert_eq!(levels, Some(vec![1094, 4906]));
+        let both = chosen.replace("\nlevels =", "\ntrajectories = 2\nlevels =");
+        assert!(RunConfig::parse(&both).unwrap_err().contains("not both"));
+        let twice = chosen.replace("[1094, 4906]", "[1094, 1094]");
+        assert!(RunConfig::parse(&twice).unwrap_err().contains("level 1094"));
         let task = MINIMAL.replace("O1Dlhb", "O9Zzz");
         assert!(RunConfig::parse(&task).unwrap_err().contains("env.task"));
         let overlap = MINIMAL.replace(

@@ -440,6 +440,32 @@ fn cli_bad_input_exits_with_code_2() {
         "2",
     ]));
     assert_eq!(subset["accepted"], 2, "{subset}");
+    // Chosen levels: a level the file does not hold is refused by name; the third level goes in.
+    let seeds = headstart_proto::dataset::DatasetReader::open(&file)
+        .unwrap()
+        .level_seeds()
+        .to_vec();
+    let absent = (0..).find(|seed| !seeds.contains(seed)).unwrap();
+    let listed = |levels: String| {
+        headstart(&[
+            "demos",
+            "submit",
+            file.to_str().unwrap(),
+            "--server",
+            &server.grpc(),
+            "--levels",
+            &levels,
+        ])
+    };
+    let missing = listed(format!("{},{absent}", seeds[2]));
+    assert_eq!(missing.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&missing.stderr);
+    assert!(
+        stderr.contains(&format!("no trajectory on level {absent}")),
+        "{stderr}"
+    );
+    let third = json_out(&listed(seeds[2].to_string()));
+    assert_eq!(third["accepted"], 1, "{third}");
     let other = dir.join("other.safetensors");
     json_out(&headstart(&[
         "demos",

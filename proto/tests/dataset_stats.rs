@@ -73,4 +73,8 @@ fn low_data_subsets_take_one_trajectory_per_level() {
     assert_eq!(levels.len(), 20);
     let all_levels: std::collections::HashSet<&u64> = reader.level_seeds().iter().collect();
     assert_eq!(reader.one_per_level(all_levels.len() + 1), None);
+    // Chosen levels: the first episode of each, in the order asked; a missing level is named.
+    assert_eq!(reader.one_per_listed_level(&[5474, 5461]), Ok(vec![4, 0]));
+    let absent = (0..).find(|seed| !all_levels.contains(seed)).unwrap();
+    assert_eq!(reader.one_per_listed_level(&[5461, absent]), Err(absent));
 }

@@ -78,8 +78,11 @@ pub fn run(args: PlanArgs) -> anyhow::Result<()> {
             let Some(dataset) = config.dataset() else {
                 return Err(bad_input("--role submit: the config has no demos.dataset"));
             };
-            let trajectories = config.demos.as_ref().and_then(|d| d.trajectories);
-            plan::submit_args(dataset, trajectories, grpc)
+            let demos = config
+                .demos
+                .as_ref()
+                .expect("a config with a dataset has [demos]");
+            plan::submit_args(dataset, demos, grpc)
         }
     };
     // Checked here, so a bad file fails the plan rather than the role it is planned for.

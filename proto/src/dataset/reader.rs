@@ -278,6 +278,15 @@ impl<R: Read + Seek> DatasetReader<R> {
         (picked.len() == levels).then_some(picked)
     }
 
+    /// The low-data selection on chosen levels: the first episode of each level in `levels`
+    /// (level seeds), in that order. `Err(seed)` names the first level the file does not hold.
+    pub fn one_per_listed_level(&self, levels: &[u64]) -> std::result::Result<Vec<usize>, u64> {
+        levels
+            .iter()
+            .map(|&seed| self.level_seeds.iter().position(|&s| s == seed).ok_or(seed))
+            .collect()
+    }
+
     /// Iterates over all episodes in order, reading observations lazily.
     pub fn episodes(&mut self) -> impl Iterator<Item = Result<Episode>> + '_ {
         (0..self.num_episodes()).map(move |index| self.read_episode(index))

@@ -24,8 +24,12 @@ pub struct SubmitArgs {
     pub server: String,
     /// Submit one trajectory on each of the dataset's first N levels (the paper's low-data
     /// runs, Appendix B: 1 to 20 levels; the first trajectory of each level in file order).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", conflicts_with = "levels")]
     pub trajectories: Option<usize>,
+    /// Submit one trajectory on each of these levels (level seeds, comma-separated): the
+    /// first trajectory of each level in file order.
+    #[arg(long, value_name = "SEED,...", value_delimiter = ',')]
+    pub levels: Option<Vec<u64>>,
     /// The server's bearer token, when it has one.
     #[command(flatten)]
     pub token: crate::cmd::TokenArgs,
@@ -36,10 +40,16 @@ pub struct SubmitArgs {
 pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     let mut reader = DatasetReader::open(&args.file).map_err(|e| bad_input(e.to_string()))?;
     let header = episode_header(reader.metadata());
-    let picked: Vec<usize> = match args.trajectories {
-        None => (0..reader.num_episodes()).collect(),
-        Some(0) => return Err(bad_input("--trajectories must be at least 1")),
-        Some(n) => reader.one_per_level(n).ok_or_else(|| {
+    let picked: Vec<usize> = match (args.trajectories, &args.levels) {
+        (_, Some(levels)) => reader.one_per_listed_level(levels).map_err(|missing| {
+            bad_input(format!(
+                "--levels: {} holds no trajectory on level {missing}",
+                args.file.display()
+            ))
+        })?,
+        (None, None) => (0..reader.num_episodes()).collect(),
+        (Some(0), None) => return Err(bad_input("--trajectories must be at least 1")),
+        (Some(n), None) => reader.one_per_level(n).ok_or_else(|| {
             let levels: std::collections::HashSet<_> = reader.level_seeds().iter().collect();
             bad_input(format!(
                 "--trajectories {n}: {} holds only {} levels (one trajectory per level is taken)",

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use headstart_buffer_server::config::{DemosConfig, ServerConfig};
 
-use crate::config::RunConfig;
+use crate::config::{DemosSection, RunConfig};
 
 /// The buffer server's config of a run: its demos table (`[demos]`, or the paper's RAPID
 /// defaults for a concurrent run without one; a table that keeps nothing when no BC reads
@@ -67,7 +67,9 @@ pub fn server_args(
     args
 }
 
-pub fn submit_args(dataset: &Path, trajectories: Option<usize>, grpc: &str) -> Vec<String> {
+/// The `demos submit` line of a config's dataset: the whole file, or its low-data subset
+/// (`demos.trajectories` or `demos.levels`).
+pub fn submit_args(dataset: &Path, demos: &DemosSection, grpc: &str) -> Vec<String> {
     let mut args: Vec<String> = vec![
         "demos".into(),
         "submit".into(),
@@ -75,9 +77,14 @@ pub fn submit_args(dataset: &Path, trajectories: Option<usize>, grpc: &str) -> V
         "--server".into(),
         grpc.into(),
     ];
-    if let Some(trajectories) = trajectories {
+    if let Some(trajectories) = demos.trajectories {
         args.push("--trajectories".into());
         args.push(trajectories.to_string());
+    }
+    if let Some(levels) = &demos.levels {
+        let seeds: Vec<String> = levels.iter().map(u64::to_string).collect();
+        args.push("--levels".into());
+        args.push(seeds.join(","));
     }
     args
 }

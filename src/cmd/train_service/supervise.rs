@@ -190,7 +190,7 @@ async fn submit_demos(
     let Some(dataset) = &demos.dataset else {
         return Ok(true);
     };
-    let mut args = plan::submit_args(dataset, demos.trajectories, grpc);
+    let mut args = plan::submit_args(dataset, demos, grpc);
     args.extend(launch.tls.client.iter().cloned());
     children.spawn(Role::Submit, &args)?;
     loop {

@@ -226,15 +226,15 @@ fn every_shipped_config_reaches_every_role_unchanged() {
         }
         // The dataset submission.
         if let Some(dataset) = config.dataset() {
-            let trajectories = config.demos.as_ref().unwrap().trajectories;
+            let demos = config.demos.as_ref().unwrap();
             let Command::Demos(crate::cmd::demos::DemosCommand::Submit(args)) =
-                parsed(&submit_args(dataset, trajectories, grpc))
+                parsed(&submit_args(dataset, demos, grpc))
             else {
                 panic!("{at}: not a demos submit line")
             };
             assert_eq!(
-                (args.file.as_path(), args.trajectories),
-                (dataset, trajectories)
+                (args.file.as_path(), args.trajectories, &args.levels),
+                (dataset, demos.trajectories, &demos.levels)
             );
         }
     }
