@@ -379,6 +379,8 @@ impl RunConfig {
                 if levels.is_empty() {
                     return Err("demos.levels: name at least one level".into());
                 }
+                // `demos submit` refuses it too (`one_per_listed_level`); checked here as
+                // well so a run fails before it starts any process.
                 let mut seen = std::collections::HashSet::new();
                 if let Some(twice) = levels.iter().find(|&&level| !seen.insert(level)) {
                     return Err(format!("demos.levels: level {twice} is listed twice"));

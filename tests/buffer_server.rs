@@ -464,6 +464,9 @@ fn cli_bad_input_exits_with_code_2() {
         stderr.contains(&format!("no trajectory on level {absent}")),
         "{stderr}"
     );
+    let twice = listed(format!("{0},{0}", seeds[2]));
+    assert_eq!(twice.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&twice.stderr).contains("listed twice"));
     let third = json_out(&listed(seeds[2].to_string()));
     assert_eq!(third["accepted"], 1, "{third}");
     let other = dir.join("other.safetensors");

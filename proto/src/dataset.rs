@@ -15,6 +15,6 @@ mod writer;
 pub use error::{DatasetError, Result};
 pub use layout::{COLUMNS, Column, Dtype};
 pub use metadata::{DatasetMetadata, DatasetSource, FORMAT_NAME, FORMAT_VERSION};
-pub use reader::{DatasetReader, Episode};
+pub use reader::{DatasetReader, Episode, ListedLevelError};
 pub use stats::{DatasetStats, HISTOGRAM_BINS, LengthBin, compute_stats};
 pub use writer::{DatasetWriter, EpisodeRef, WrittenDataset, episode_return};

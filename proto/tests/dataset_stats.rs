@@ -76,5 +76,13 @@ fn low_data_subsets_take_one_trajectory_per_level() {
     // Chosen levels: the first episode of each, in the order asked; a missing level is named.
     assert_eq!(reader.one_per_listed_level(&[5474, 5461]), Ok(vec![4, 0]));
     let absent = (0..).find(|seed| !all_levels.contains(seed)).unwrap();
-    assert_eq!(reader.one_per_listed_level(&[5461, absent]), Err(absent));
+    use headstart_proto::dataset::ListedLevelError;
+    assert_eq!(
+        reader.one_per_listed_level(&[5461, absent]),
+        Err(ListedLevelError::Missing(absent))
+    );
+    assert_eq!(
+        reader.one_per_listed_level(&[5461, 5474, 5461]),
+        Err(ListedLevelError::Twice(5461))
+    );
 }

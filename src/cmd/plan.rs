@@ -74,16 +74,8 @@ pub fn run(args: PlanArgs) -> anyhow::Result<()> {
                 bad_input("--role evaluator: set env.test_levels and actors.eval_episodes > 0")
             })?
         }
-        PlanRole::Submit => {
-            let Some(dataset) = config.dataset() else {
-                return Err(bad_input("--role submit: the config has no demos.dataset"));
-            };
-            let demos = config
-                .demos
-                .as_ref()
-                .expect("a config with a dataset has [demos]");
-            plan::submit_args(dataset, demos, grpc)
-        }
+        PlanRole::Submit => plan::submit_args(&config, grpc)
+            .ok_or_else(|| bad_input("--role submit: the config has no demos.dataset"))?,
     };
     // Checked here, so a bad file fails the plan rather than the role it is planned for.
     args.tls.resolve()?;

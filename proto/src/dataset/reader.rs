@@ -67,6 +67,15 @@ impl DatasetReader {
     }
 }
 
+/// Why a list of chosen levels cannot be selected (`one_per_listed_level`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ListedLevelError {
+    #[error("holds no trajectory on level {0}")]
+    Missing(u64),
+    #[error("level {0} is listed twice")]
+    Twice(u64),
+}
+
 impl<R: Read + Seek> DatasetReader<R> {
     /// Validates the `file_len` bytes of `file` as a dataset; `path` labels errors.
     pub fn from_reader(path: impl Into<PathBuf>, mut file: R, file_len: u64) -> Result<Self> {
@@ -279,11 +288,24 @@ impl<R: Read + Seek> DatasetReader<R> {
     }
 
     /// The low-data selection on chosen levels: the first episode of each level in `levels`
-    /// (level seeds), in that order. `Err(seed)` names the first level the file does not hold.
-    pub fn one_per_listed_level(&self, levels: &[u64]) -> std::result::Result<Vec<usize>, u64> {
+    /// (level seeds), in that order. Refuses a level the file does not hold and a level
+    /// listed twice (which would submit the same trajectory twice).
+    pub fn one_per_listed_level(
+        &self,
+        levels: &[u64],
+    ) -> std::result::Result<Vec<usize>, ListedLevelError> {
+        let mut seen = std::collections::HashSet::new();
         levels
             .iter()
-            .map(|&seed| self.level_seeds.iter().position(|&s| s == seed).ok_or(seed))
+            .map(|&seed| {
+                if !seen.insert(seed) {
+                    return Err(ListedLevelError::Twice(seed));
+                }
+                self.level_seeds
+                    .iter()
+                    .position(|&s| s == seed)
+                    .ok_or(ListedLevelError::Missing(seed))
+            })
             .collect()
     }
 

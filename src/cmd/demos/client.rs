@@ -41,11 +41,8 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     let mut reader = DatasetReader::open(&args.file).map_err(|e| bad_input(e.to_string()))?;
     let header = episode_header(reader.metadata());
     let picked: Vec<usize> = match (args.trajectories, &args.levels) {
-        (_, Some(levels)) => reader.one_per_listed_level(levels).map_err(|missing| {
-            bad_input(format!(
-                "--levels: {} holds no trajectory on level {missing}",
-                args.file.display()
-            ))
+        (_, Some(levels)) => reader.one_per_listed_level(levels).map_err(|refused| {
+            bad_input(format!("--levels: {}: {refused}", args.file.display()))
         })?,
         (None, None) => (0..reader.num_episodes()).collect(),
         (Some(0), None) => return Err(bad_input("--trajectories must be at least 1")),

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use headstart_buffer_server::config::{DemosConfig, ServerConfig};
 
-use crate::config::{DemosSection, RunConfig};
+use crate::config::RunConfig;
 
 /// The buffer server's config of a run: its demos table (`[demos]`, or the paper's RAPID
 /// defaults for a concurrent run without one; a table that keeps nothing when no BC reads
@@ -68,8 +68,10 @@ pub fn server_args(
 }
 
 /// The `demos submit` line of a config's dataset: the whole file, or its low-data subset
-/// (`demos.trajectories` or `demos.levels`).
-pub fn submit_args(dataset: &Path, demos: &DemosSection, grpc: &str) -> Vec<String> {
+/// (`demos.trajectories` or `demos.levels`); `None` when the config has no dataset.
+pub fn submit_args(config: &RunConfig, grpc: &str) -> Option<Vec<String>> {
+    let demos = config.demos.as_ref()?;
+    let dataset = demos.dataset.as_ref()?;
     let mut args: Vec<String> = vec![
         "demos".into(),
         "submit".into(),
@@ -86,7 +88,7 @@ pub fn submit_args(dataset: &Path, demos: &DemosSection, grpc: &str) -> Vec<Stri
         args.push("--levels".into());
         args.push(seeds.join(","));
     }
-    args
+    Some(args)
 }
 
 pub fn learner_args(config: &RunConfig, grpc: &str) -> Vec<String> {

@@ -184,13 +184,12 @@ async fn submit_demos(
     grpc: &str,
     shutdown: &CancellationToken,
 ) -> anyhow::Result<bool> {
-    let Some(demos) = &launch.config.demos else {
+    let (Some(dataset), Some(mut args)) = (
+        launch.config.dataset(),
+        plan::submit_args(&launch.config, grpc),
+    ) else {
         return Ok(true);
     };
-    let Some(dataset) = &demos.dataset else {
-        return Ok(true);
-    };
-    let mut args = plan::submit_args(dataset, demos, grpc);
     args.extend(launch.tls.client.iter().cloned());
     children.spawn(Role::Submit, &args)?;
     loop {

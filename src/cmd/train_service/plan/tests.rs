@@ -228,7 +228,7 @@ fn every_shipped_config_reaches_every_role_unchanged() {
         if let Some(dataset) = config.dataset() {
             let demos = config.demos.as_ref().unwrap();
             let Command::Demos(crate::cmd::demos::DemosCommand::Submit(args)) =
-                parsed(&submit_args(dataset, demos, grpc))
+                parsed(&submit_args(config, grpc).expect("a config with a dataset submits it"))
             else {
                 panic!("{at}: not a demos submit line")
             };
@@ -236,6 +236,8 @@ fn every_shipped_config_reaches_every_role_unchanged() {
                 (args.file.as_path(), args.trajectories, &args.levels),
                 (dataset, demos.trajectories, &demos.levels)
             );
+        } else {
+            assert_eq!(submit_args(config, grpc), None, "{at}");
         }
     }
 }
